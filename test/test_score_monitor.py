@@ -68,3 +68,30 @@ def test_monitor_once_over_dds(ros_processes, rclpy_context):
     for expected in ("4.1250", "5.5000", "0.7500", "+0.2500", "-0.1250", "+0.0550",
                      "input rate 100.00 Hz", "OK"):
         assert expected in text, (expected, text)
+
+
+def test_monitor_once_without_a_graph_says_what_is_missing(ros_processes):
+    """No estimator in the domain: --once gives up at --timeout with the missing topics named."""
+    pytest.importorskip("rclpy")
+    t0 = time.monotonic()
+    monitor = ros_processes.start([sys.executable, "-m", "kinetosis_ros.cli.main", "monitor",
+                                   "--once", "--timeout", "3"], name="monitor")
+    assert monitor.wait(60) == 1, monitor.log()
+    elapsed = time.monotonic() - t0
+    text = monitor.log()
+    assert elapsed < 45, elapsed  # 3 s of waiting plus start-up on a loaded machine
+    for expected in ("no message within 3 s", "kinetosis/fmss/nonlinear",
+                     "kinetosis/conflict/linear", "ROS_DOMAIN_ID=", "is kinetosis_estimator running"):
+        assert expected in text, (expected, text)
+    assert "Traceback" not in text
+
+
+def test_output_rate_waits_for_a_second_of_messages():
+    """Two messages of one burst give no rate (it used to show 'out Hz 2265.8')."""
+    state = MonitorState(["nonlinear"])
+    state.on_fmss("nonlinear", 0, (0.0, 0.0, 0.0))
+    state.on_fmss("nonlinear", 10_000_000, (0.0, 0.0, 0.0))
+    assert state.output_rate_hz("nonlinear") is None
+    state.first_wall["nonlinear"] -= 2.0  # the same two messages, 2 s apart
+    assert abs(state.output_rate_hz("nonlinear") - 0.5) < 0.01
+    assert "-" in render_to_text(MonitorState(["nonlinear"]), width=120)

@@ -13,6 +13,7 @@ exits: the headless mode for scripts and tests.
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -20,21 +21,32 @@ from kinetosis_ros.errors import InputError
 
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 LEVEL_STYLES = {0: "green", 1: "yellow", 2: "red", 3: "magenta"}
+RATE_MIN_SPAN_S = 1.0
+"""Wall-clock span of received messages before the monitor shows an output rate."""
 
 
 def register(subparsers):
     p = subparsers.add_parser(
         "monitor", help="live terminal dashboard of FMSS, conflict, input rate and diagnostics",
         description="Watch a running kinetosis graph: FMSS per model, conflict components, input "
-        "rate and diagnostics of kinetosis_estimator (ROS 2, current ROS_DOMAIN_ID).")
-    p.add_argument("--models", default="nonlinear,linear", help="comma-separated models")
-    p.add_argument("--namespace", default="", help="namespace of the graph (default none)")
+        "rate and diagnostics of kinetosis_estimator (ROS 2, current ROS_DOMAIN_ID).",
+        epilog="example: kinetosis graph --duration 600 &  kinetosis monitor   "
+        "(or: kinetosis monitor --once --timeout 20 for one frame in a script)")
+    p.add_argument("--models", default="nonlinear,linear",
+                   help="comma-separated models (default %(default)s)")
+    p.add_argument("--namespace", default="", help="namespace of the graph (default: none)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
                    help="stop after S seconds (default: run until Ctrl-C)")
     p.add_argument("--once", action="store_true",
-                   help="print one frame when every model has reported (or at --duration), exit")
-    p.add_argument("--refresh", type=float, default=4.0, metavar="HZ", help="redraws per second")
-    p.add_argument("--width", type=int, default=100, help="frame width for --once (columns)")
+                   help="print one frame when every model has reported, then exit (headless; "
+                   "exit 1 with the missing topics named if they do not all report in time)")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="with --once: give up after S seconds without every model reporting "
+                   "(default %(default)s; --duration, when set, is the limit instead)")
+    p.add_argument("--refresh", type=float, default=4.0, metavar="HZ",
+                   help="redraws per second (default %(default)s)")
+    p.add_argument("--width", type=int, default=120,
+                   help="frame width for --once, columns (default %(default)s)")
     p.set_defaults(func=run)
 
 
@@ -67,9 +79,24 @@ class MonitorState:
     def complete(self):
         return all(self.fmss[m] is not None and self.conflict[m] is not None for m in self.models)
 
-    def output_rate_hz(self, model):
+    def output_rate_hz(self, model, min_span_s=RATE_MIN_SPAN_S):
+        """Messages per wall-clock second, once they span ``min_span_s`` (None before).
+
+        Two messages that arrive in one DDS burst say nothing about the rate: the first
+        second of data would show thousands of Hz.
+        """
         first, last, n = self.first_wall[model], self.last_wall[model], self.fmss_count[model]
-        return (n - 1) / (last - first) if n > 1 and last > first else None
+        if n < 2 or first is None or last - first < min_span_s:
+            return None
+        return (n - 1) / (last - first)
+
+    def missing_topics(self):
+        """The output topics that have not reported yet (for an honest 'nothing came' message)."""
+        from kinetosis_ros.nodes.common import TOPIC_CONFLICT, TOPIC_FMSS
+
+        return [topic for m in self.models
+                for topic, seen in ((TOPIC_FMSS[m], self.fmss[m]), (TOPIC_CONFLICT[m], self.conflict[m]))
+                if seen is None]
 
     def input_rate_hz(self):
         for name, status in self.diagnostics.items():
@@ -91,7 +118,8 @@ def render(state: MonitorState):
     models = Table(title="kinetosis estimator", title_justify="left", expand=True)
     for col in ("model", "FMSS (0-20)", "|dv| m/s^2", "drive P*h", "dv_x", "dv_y", "dv_z",
                 "stamp s", "msgs", "out Hz"):
-        models.add_column(col, justify="left" if col == "model" else "right")
+        models.add_column(col, justify="left" if col == "model" else "right", no_wrap=True,
+                          min_width=len(col))
     for m in state.models:
         f, c = state.fmss[m], state.conflict[m]
         xyz = c[1] if c else (None, None, None)
@@ -173,6 +201,8 @@ def run(args):
             return context.ok() and (deadline is None or time.monotonic() < deadline)
 
         if args.once:
+            if deadline is None:
+                deadline = time.monotonic() + args.timeout
             while running() and not state.complete():
                 executor.spin_once(timeout_sec=0.05)
             # Diagnostics are periodic: a short grace period to pick up the first array.
@@ -181,7 +211,15 @@ def run(args):
                 executor.spin_once(timeout_sec=0.05)
             sys.stdout.write(render_to_text(state, args.width))
             sys.stdout.flush()
-            return 0 if state.complete() else 1
+            if state.complete():
+                return 0
+            waited = args.duration if args.duration > 0 else args.timeout
+            sys.stderr.write(
+                f"kinetosis monitor: no message within {waited:g} s on "
+                f"{', '.join(state.missing_topics())} (ROS_DOMAIN_ID="
+                f"{os.environ.get('ROS_DOMAIN_ID', '0')}): is kinetosis_estimator running "
+                "(kinetosis graph) in this domain and namespace?\n")
+            return 1
         from rich.live import Live
 
         with Live(render(state), refresh_per_second=args.refresh, screen=False) as live:
