@@ -150,3 +150,30 @@ def test_ros_install_makes_an_ament_prefix(tmp_path):
             del os.environ["AMENT_PREFIX_PATH"]
         else:
             os.environ["AMENT_PREFIX_PATH"] = env_prefix
+
+
+EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
+
+
+def test_shipped_example_csv_scores_like_its_sine():
+    """examples/heave_0.2hz_1ms2_10min.csv: 1 m/s^2 at 0.2 Hz for 600 s; |W_f(0.2 Hz)| = 0.992."""
+    path = os.path.join(EXAMPLES, "heave_0.2hz_1ms2_10min.csv")
+    doc = json.loads(run("msdv", path, "--json").stdout)
+    assert doc["samples"] == 12001 and doc["resampled"] is False
+    assert doc["msdv_z"] == pytest.approx(np.sqrt(0.5) * 0.992 * np.sqrt(600.0), rel=0.01)
+    bos = json.loads(run("bos-bles", path, "--json").stdout)
+    assert 0 < bos["msi_pct_final"] < 80
+
+
+@pytest.mark.parametrize("body,message", [
+    ("t,az\n0,1\n0.1,\n", "line 3, column 'az': empty cell"),
+    ("t,az\n0,1\n,2\n", "line 3, column 't': empty cell"),
+    ("t,az\n0,1\n0.1,abc\n", "line 3, column 'az': not a number: 'abc'"),
+    ("t,az\n0,1\n0.1\n", "line 3: 1 field(s), the header has 2"),
+])
+def test_unreadable_cell_is_named_by_line_and_column(tmp_path, body, message):
+    path = tmp_path / "cells.csv"
+    path.write_text(body)
+    proc = run("msdv", str(path), check=False)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and "could not convert" not in proc.stderr

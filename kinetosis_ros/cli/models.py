@@ -48,13 +48,14 @@ def register(subparsers):
 
     for name, helptext, func in (
         ("msdv", "ISO 2631-1 MSDV_z and vomiting incidence of a vertical acceleration CSV", cmd_msdv),
-        ("bos-bles", "Bos & Bles 1-D model: MSI (%%) of a vertical acceleration CSV", cmd_bos_bles),
+        ("bos-bles", "Bos & Bles 1-D model: MSI (percent) of a vertical acceleration CSV", cmd_bos_bles),
     ):
         p = subparsers.add_parser(
             name, help=helptext,
             description=helptext + ". CSV: a header row, time in s, vertical acceleration in m/s^2 "
                         "(gravity removed). Jittery stamps are resampled uniformly; stamps that go "
-                        "backwards, repeat or jump, and NaN values, are rejected.")
+                        "backwards, repeat or jump, and NaN values, are rejected.",
+            epilog=f"example: kinetosis {name} examples/heave_0.2hz_1ms2_10min.csv --json")
         p.add_argument("csv", metavar="FILE.csv")
         p.add_argument("--time-column", default=None, help="time column name (default: 't' or the first)")
         p.add_argument("--column", default=None, help="acceleration column (default: 'az' or the second)")
@@ -205,13 +206,31 @@ def read_acceleration_csv(path, time_column=None, column=None):
         if name not in header:
             raise InputError(f"{path}: no column {name!r}; columns are {header}")
     ti, ai = header.index(t_name), header.index(a_name)
-    try:
-        data = np.array([[float(r[ti]), float(r[ai])] for r in rows if r], dtype=float)
-    except (ValueError, IndexError) as exc:
-        raise InputError(f"{path}: unreadable number ({exc})") from None
+    values = []
+    for line, row in enumerate(rows, start=2):  # line 1 is the header
+        if not row:
+            continue
+        try:
+            values.append([float(row[ti]), float(row[ai])])
+        except IndexError:
+            raise InputError(f"{path}, line {line}: {len(row)} field(s), the header has "
+                             f"{len(header)}") from None
+        except ValueError:
+            name, cell = (t_name, row[ti]) if not _is_number(row[ti]) else (a_name, row[ai])
+            what = "empty cell" if not cell.strip() else f"not a number: {cell.strip()!r}"
+            raise InputError(f"{path}, line {line}, column {name!r}: {what}") from None
+    data = np.array(values, dtype=float).reshape(-1, 2)
     if data.shape[0] < 2:
         raise InputError(f"{path}: need at least two data rows")
     return data[:, 0], data[:, 1]
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _uniform_acceleration(args):
