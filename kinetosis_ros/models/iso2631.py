@@ -115,13 +115,14 @@ def vomiting_incidence_pct(msdv):
 
 
 class MsdvAccumulator:
-    """Streaming MSDV_z: feed chunks of uniformly sampled a_z, read the dose at any time."""
+    """Streaming MSDV_z: feed chunks of uniformly sampled a_z (..., T), read the dose at any
+    time; leading axes are a batch (e.g. the seats of a cabin), each with its own dose."""
 
     def __init__(self, dt_s, weighting=None):
         self.dt_s = float(dt_s)
         self.weighting = weighting or WfWeighting()
         self._sos = self.weighting.sos(1.0 / self.dt_s)
-        self._zi = np.zeros((self._sos.shape[0], 2))
+        self._zi = None
         self._sum_sq = 0.0
         self._n = 0
 
@@ -129,11 +130,15 @@ class MsdvAccumulator:
         a = np.asarray(a_z_chunk, dtype=float)
         if not np.all(np.isfinite(a)):
             raise InputError("vertical acceleration chunk has non-finite samples")
-        a_w, self._zi = signal.sosfilt(self._sos, a, zi=self._zi)
-        self._sum_sq += float(np.sum(a_w**2))
-        self._n += a.size
+        if self._zi is None:
+            self._zi = np.zeros((self._sos.shape[0],) + a.shape[:-1] + (2,))
+        a_w, self._zi = signal.sosfilt(self._sos, a, axis=-1, zi=self._zi)
+        self._sum_sq = self._sum_sq + np.sum(a_w**2, axis=-1)
+        self._n += a.shape[-1]
         return self
 
     def result(self):
-        dose = float(np.sqrt(self._sum_sq * self.dt_s))
+        """MsdvResult; ``msdv_z`` and ``vi_pct`` are floats, or arrays for a batch."""
+        dose = np.sqrt(np.asarray(self._sum_sq, dtype=float) * self.dt_s)
+        dose = float(dose) if dose.ndim == 0 else dose
         return MsdvResult(dose, vomiting_incidence_pct(dose), max(self._n - 1, 0) * self.dt_s)
