@@ -42,6 +42,9 @@ def register(subparsers):
                    "integrate the gravity direction from the gyro")
     p.add_argument("--chunk-size", type=int, default=5_000, metavar="N",
                    help="messages per streamed chunk (memory vs speed; default 5000)")
+    p.add_argument("--cabin", metavar="CABIN.yaml",
+                   help="also score every seat of a cabin file (seats and IMU position, "
+                   "base_link metres; e.g. config/cabin.yaml): per-seat table, worst seat")
     p.add_argument("--recursive", action="store_true",
                    help="score every bag under the directory PATH; print one summary table")
     p.add_argument("--jobs", type=int, default=0, metavar="N",
@@ -65,7 +68,13 @@ def _options(args):
         imu_topic=args.imu_topic, odom_topic=args.odom_topic, accel_topic=args.accel_topic,
         models=MODEL_CHOICES[args.model], chunk_size=args.chunk_size,
         policy=QualityPolicy(max_gap_s=args.max_gap, drop_invalid=args.drop_invalid),
-        no_orientation=args.no_orientation)
+        no_orientation=args.no_orientation, cabin=_cabin(args.cabin))
+
+
+def _cabin(path):
+    from kinetosis_ros.io.cabin import load_cabin
+
+    return load_cabin(path) if path else None
 
 
 def run(args):
@@ -145,6 +154,10 @@ def print_summary(s):
         f"quality: gaps {q['gaps']} (longest {q['longest_gap_s']:.3f} s), dropped samples "
         f"{q['dropped_samples']}, NaN/Inf dropped {q['nonfinite_samples']}, "
         f"truncated {q['truncated']}"))
+    if "seats" in s:
+        from kinetosis_ros.cli.cabin import seat_table
+
+        console.print(seat_table(s))
 
 
 def plot_result(result, path):

@@ -42,6 +42,8 @@ class ScoreOptions:
         (REP-145 ``orientation_covariance[0] == -1``) integrate the gravity direction from the
         angular velocity (Eq. 3), levelled by the mean specific force of the first second
     series_rate_hz : rate of the series kept in memory for plots/JSON (decimated by picking)
+    cabin : :class:`kinetosis_ros.models.cabin.Cabin` or None: also score every seat (the IMU
+        data moved from the cabin's IMU position, odometry from base_link's origin)
     """
 
     imu_topic: str | None = None
@@ -52,6 +54,7 @@ class ScoreOptions:
     policy: QualityPolicy = field(default_factory=QualityPolicy)
     no_orientation: str = "error"
     series_rate_hz: float = 10.0
+    cabin: object = None
 
 
 MAX_SERIES_POINTS = 50_000
@@ -115,6 +118,7 @@ class BagScorer:
             self.series[f"fmss/{n}"] = []
             self.series[f"conflict/{n}"] = []
         self.series_step = None
+        self.cabin = None  # CabinStream once the grid is known
 
     # ---- main loop ------------------------------------------------------------------------
     def run(self) -> ScoreResult:
@@ -262,6 +266,8 @@ class BagScorer:
             self.msdv = MsdvAccumulator(dt)
             self.series_step = max(1, int(round(1.0 / (dt * self.options.series_rate_hz))))
         self.msdv.update(inputs.a_head[:, 2])
+        if self.options.cabin is not None:
+            self._score_seats(inputs, dt)
         fmss, conflict = {}, {}
         for name, model in self.models.items():
             res = model.simulate(inputs, dt, state=self.model_state[name])
@@ -282,6 +288,15 @@ class BagScorer:
             self.series[f"conflict/{name}"].append(conflict[name][pick])
         self.grid_samples += len(t_ns)
         self._bound_series()
+
+    def _score_seats(self, inputs, dt):
+        from kinetosis_ros.models.cabin import CabinStream
+
+        if self.cabin is None:
+            cabin = self.options.cabin
+            reference = cabin.imu_position_m if self.source.kind == "imu" else (0.0, 0.0, 0.0)
+            self.cabin = CabinStream(cabin, reference, dt, _make_models(tuple(self.options.models)))
+        self.cabin.update(inputs)
 
     def _bound_series(self):
         """Keep the plot/JSON series at most ``MAX_SERIES_POINTS`` long: memory stays flat
@@ -324,6 +339,7 @@ class BagScorer:
             "msdv_z": msdv.msdv_z,
             "vi_pct": msdv.vi_pct,
             "quality": q,
+            **(self.cabin.summary() if self.cabin is not None else {}),
         }
 
     def _series_arrays(self):
