@@ -49,6 +49,10 @@ def register(subparsers):
     p.add_argument("--sensitivity", action="store_true",
                    help="repeat for light/heavy and medium x 2, 4, 8 (saturation of the Hill term)")
     p.add_argument("--plot", metavar="FILE.png", help="draw the FMSS over time (Fig. 9)")
+    p.add_argument("--cabin", metavar="CABIN.yaml",
+                   help="also every seat of a cabin file (e.g. config/cabin.yaml): per-seat FMSS "
+                   "per preset, whether the ranking holds in every seat, and which DRB (roll or "
+                   "pitch, each raised 25 %% from 'new') lowers each seat's FMSS most")
     _add_unmodelled_args(p)
     p.set_defaults(func=cmd_study)
 
@@ -250,14 +254,14 @@ def plot_sensitivity(path, designs, axes=("pitch", "roll")):
 # ---- study ---------------------------------------------------------------------------------
 
 def run_presets(level="medium", scale=1.0, seeds=4, duration_s=1200.0, dt_s=DEFAULT_DT_S,
-                linear=False, desc=None, unmodelled=None):
+                linear=False, desc=None, unmodelled=None, cabin=None):
     """Run the three presets under one CETI level; returns (designs, run, summary, reductions)."""
     designs = [design_preset(name) for name in PRESETS]
     ceti = ceti_table(designs[0].plant, level, scale)
     with progress(total=round(duration_s), desc=desc or f"study {level} x{scale:g}") as bar:
         run = simulate_fmss(designs, ceti, duration_s=duration_s, seeds=range(seeds), dt_s=dt_s,
                             linear=linear, progress=lambda s: bar.update(round(s)),
-                            unmodelled=unmodelled)
+                            unmodelled=unmodelled, cabin=cabin)
     summary = summarize(run, designs)
     base = summary["ads33"]["fmss_final_mean"]
     reductions = {name: 100.0 * (1.0 - summary[name]["fmss_final_mean"] / base)
@@ -270,9 +274,10 @@ def cmd_study(args):
     if not (np.isfinite(args.scale) and args.scale > 0):
         raise InputError(f"--scale must be positive, got {args.scale}")
     unmodelled = _unmodelled_from_args(args)
+    cabin = _cabin_from_args(args)
     designs, run, summary, reductions, ceti = run_presets(
         args.turbulence, args.scale, args.seeds, args.duration, args.dt, args.linear,
-        unmodelled=unmodelled)
+        unmodelled=unmodelled, cabin=cabin)
     for name in PRESETS:
         summary[name]["paper_fmss_final"] = PAPER_FMSS_FINAL[name]
         summary[name]["controller"] = CONTROLLER_KIND[name]
@@ -294,6 +299,11 @@ def cmd_study(args):
     }
     if unmodelled is not None:
         doc["unmodelled_dynamics"] = unmodelled.to_dict()
+    if cabin is not None:
+        from kinetosis_ros.cli.cabin import study_seats_document
+
+        doc["cabin"] = study_seats_document(cabin, run)
+        doc["cabin"]["drb_leverage"] = drb_leverage(cabin, args, ceti, unmodelled)
     if args.sensitivity:
         doc["sensitivity"] = turbulence_sensitivity(args.seeds, args.duration, args.dt)
     if args.plot:
@@ -312,7 +322,51 @@ def cmd_study(args):
               f"theta {s['rms_theta_deg']:.2f} deg")
     for name, value in reductions.items():
         print(f"  reduction {name}: {value:.1f} % (paper {PAPER_REDUCTION_PCT[name]:.0f} %)")
+    if cabin is not None:
+        from kinetosis_ros.cli.cabin import print_study_seats
+
+        print_study_seats(doc["cabin"])
     return 0
+
+
+def _cabin_from_args(args):
+    from kinetosis_ros.io.cabin import load_cabin
+
+    return load_cabin(args.cabin) if getattr(args, "cabin", None) else None
+
+
+DRB_LEVERAGE_FACTOR = 1.25
+"""How far each axis' DRB is raised from the ``new`` preset to see which one matters most (the
+PI pitch loop reaches at most 2.19 rad/s at PM 60 deg, 1.39x the preset's 1.58)."""
+
+
+def drb_leverage(cabin, args, ceti, unmodelled=None):
+    """Per seat: FMSS reduction (%) of raising the roll DRB, and of raising the pitch DRB, by
+    :data:`DRB_LEVERAGE_FACTOR`
+    from the ``new`` preset (same seeds, paired); which of the two matters most there."""
+    from kinetosis_ros.flight.design import design_acah
+
+    base = design_preset("new")
+    variants = [base]
+    for axis in ("roll", "pitch"):
+        targets = {**base.targets_rad_s, axis: DRB_LEVERAGE_FACTOR * base.targets_rad_s[axis]}
+        variants.append(design_acah(targets, base.kinds, name=f"new_{axis}_x{DRB_LEVERAGE_FACTOR:g}"))
+    with progress(total=round(args.duration), desc="study: DRB leverage per seat") as bar:
+        run = simulate_fmss(variants, ceti, duration_s=args.duration, seeds=range(args.seeds),
+                            dt_s=args.dt, progress=lambda s: bar.update(round(s)),
+                            unmodelled=unmodelled, cabin=cabin)
+    points = [("cg", run.fmss_final)] + [
+        (name, run.seat_fmss_final[..., i]) for i, name in enumerate(run.seat_names)]
+    out = {"factor": DRB_LEVERAGE_FACTOR, "from": "new",
+           "drb_rad_s": {v.name: {a: float(v.targets_rad_s[a]) for a in ("roll", "pitch")}
+                         for v in variants}, "points": []}
+    for name, fmss in points:   # fmss (designs, seeds)
+        roll = float(np.mean(100.0 * (1.0 - fmss[1] / fmss[0])))
+        pitch = float(np.mean(100.0 * (1.0 - fmss[2] / fmss[0])))
+        out["points"].append({"name": name, "reduction_pct": {"roll": roll, "pitch": pitch},
+                              "matters_most": "roll" if roll > pitch else "pitch"})
+    out["same_drb_everywhere"] = len({p["matters_most"] for p in out["points"]}) == 1
+    return out
 
 
 def turbulence_sensitivity(seeds, duration_s, dt_s):

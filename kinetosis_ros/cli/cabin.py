@@ -22,3 +22,85 @@ def seat_table(summary):
                       *[f"{seat['fmss_max'][m]:.4g}" for m in models],
                       f"{seat['msdv_z']:.4g}", f"{seat['vi_pct']:.3g}")
     return table
+
+
+def study_seats_document(cabin, run):
+    """``kinetosis study --cabin`` JSON: per seat and preset the final FMSS (mean, std over the
+    seeds), the reductions against the first preset, and whether the presets' ranking (the
+    order of their FMSS at the CG) holds in the seat, on the means and on every seed."""
+    import numpy as np
+
+    names = list(run.names)
+    cg_mean = run.fmss_final.mean(axis=1)
+    order = list(np.argsort(-cg_mean))           # presets, worst first, at the CG
+    seats = []
+    for i, seat in enumerate(cabin.seats):
+        f = run.seat_fmss_final[..., i]          # (designs, seeds)
+        mean = f.mean(axis=1)
+        per_seed = all(np.all(np.diff(f[order, s]) < 0) for s in range(f.shape[1]))
+        entry = {
+            "name": seat.name, "position_m": list(seat.position_m),
+            "fmss_final_mean": {n: float(v) for n, v in zip(names, mean)},
+            "fmss_final_std": {n: float(np.std(f[d], ddof=1)) if f.shape[1] > 1 else 0.0
+                               for d, n in enumerate(names)},
+            "reduction_pct": {n: float(100.0 * (1.0 - mean[d] / mean[0]))
+                              for d, n in enumerate(names) if d},
+            "ranking_ok": bool(np.all(np.diff(mean[order]) < 0)),
+            "ranking_ok_every_seed": bool(per_seed),
+        }
+        if run.seat_fmss_linear_final is not None:
+            entry["fmss_linear_final_mean"] = {
+                n: float(v) for n, v in zip(names, run.seat_fmss_linear_final[..., i].mean(1))}
+        seats.append(entry)
+    by_preset = {n: [s["fmss_final_mean"][n] for s in seats] for n in names}
+    doc = {
+        "seats": seats,
+        "cg": {"fmss_final_mean": {n: float(v) for n, v in zip(names, cg_mean)}},
+        "ranking": [names[d] for d in order],
+        "ranking_holds_in_every_seat": all(s["ranking_ok"] for s in seats),
+        "worst_seat": {n: seats[int(np.argmax(v))]["name"] for n, v in by_preset.items()},
+        "seat_spread_pct": {n: float(100.0 * (max(v) / min(v) - 1.0))
+                            for n, v in by_preset.items()},
+        "omega_dot": "exact (plant state derivatives)",
+    }
+    if run.seat_fmss_gyro_final is not None:
+        diff = run.seat_fmss_gyro_final / run.seat_fmss_final - 1.0
+        doc["gyro_derivative_fmss_diff_pct_max"] = float(100.0 * np.max(np.abs(diff)))
+    return doc
+
+
+def print_study_seats(doc):
+    """Per-seat table of ``kinetosis study --cabin``."""
+    import sys
+
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    presets = list(doc["cg"]["fmss_final_mean"])
+    lever = {p["name"]: p for p in doc.get("drb_leverage", {}).get("points", [])}
+    table = Table(title=escape(
+        f"FMSS after the exposure, seat by seat (mean over seeds); ranking "
+        f"{' > '.join(doc['ranking'])} holds in every seat: {doc['ranking_holds_in_every_seat']}"),
+        title_justify="left")
+    for col in ["seat", "x", "y", "z", *presets, *[f"{p} red. %" for p in presets[1:]],
+                "ranking", "roll DRB +25 %", "pitch DRB +25 %", "DRB"]:
+        table.add_column(col, justify="left" if col in ("seat", "ranking", "DRB") else "right")
+
+    def lever_cells(name):
+        p = lever.get(name)
+        if p is None:
+            return ["", "", ""]
+        return [f"{-p['reduction_pct']['roll']:+.1f}", f"{-p['reduction_pct']['pitch']:+.1f}",
+                p["matters_most"]]
+
+    table.add_row("CG", "0", "0", "0", *[f"{doc['cg']['fmss_final_mean'][p]:.4f}" for p in presets],
+                  *[f"{-100 * (1 - doc['cg']['fmss_final_mean'][p] / doc['cg']['fmss_final_mean'][presets[0]]):+.1f}"
+                    for p in presets[1:]], "", *lever_cells("cg"))
+    for s in doc["seats"]:
+        table.add_row(escape(s["name"]), *[f"{v:+.2f}" for v in s["position_m"]],
+                      *[f"{s['fmss_final_mean'][p]:.4f}" for p in presets],
+                      *[f"{-s['reduction_pct'][p]:+.1f}" for p in presets[1:]],
+                      "ok" if s["ranking_ok"] else "BROKEN", *lever_cells(s["name"]))
+    Console(file=sys.stdout, soft_wrap=True, width=160).print(table)
+    print("worst seat: " + ", ".join(f"{p} {n}" for p, n in doc["worst_seat"].items()))

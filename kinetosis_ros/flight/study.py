@@ -312,11 +312,17 @@ class TurbulenceRun:
     rms: dict
     runtime_s: float
     fmss_linear_final: np.ndarray = None
+    seat_names: tuple = ()
+    seat_fmss_final: np.ndarray = None
+    """(designs, seeds, seats) nonlinear FMSS at the end, seat by seat (``cabin``)."""
+    seat_fmss_linear_final: np.ndarray = None
+    seat_fmss_gyro_final: np.ndarray = None
+    """The same with omega_dot from the gyro differentiator instead of the plant's states."""
 
 
 def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 3),
                   dt_s=DEFAULT_DT_S, chunk_s=60.0, linear=False, trace_every_s=10.0,
-                  progress=None, unmodelled=None):
+                  progress=None, unmodelled=None, cabin=None, gyro_derivative=False):
     """Closed-loop CETI simulation of every design for every seed, then the nonlinear FMSS.
 
     Parameters
@@ -335,6 +341,13 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
         Called with the number of simulated seconds after every chunk.
     unmodelled : UnmodelledDynamics, optional
         Actuator and delay in every loop (:func:`closed_loop`); the designs are not re-tuned.
+    cabin : :class:`kinetosis_ros.models.cabin.Cabin`, optional
+        Also score every seat (positions from base_link's origin, the CG of the plant's states),
+        one batch per model; the angular acceleration is exact (the states' derivatives).
+    gyro_derivative : bool
+        With ``cabin``: also score the seats with the angular acceleration estimated from the
+        rates by :class:`~kinetosis_ros.models.cabin.GyroDerivative` (what IMU data get), to
+        measure what the filter changes.
 
     Returns
     -------
@@ -369,6 +382,7 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
 
         models["linear"] = LinearSVC()
     svc_state = {k: None for k in models}
+    seats = _SeatRuns(cabin, models, dt_s, gyro_derivative) if cabin is not None else None
     every = max(1, int(round(trace_every_s / dt_s)))
     traces = {k: [] for k in models}
     sums = {"phi": 0.0, "theta": 0.0, "w": 0.0, "u_pct": 0.0, "conflict": 0.0}
@@ -389,6 +403,8 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
             states = np.concatenate([sample0.reshape(D, S, 1, N_PLANT), states], axis=2)
             derivs = np.concatenate([sample0.reshape(D, S, 1, N_PLANT), derivs], axis=2)
         inputs = head_inputs_from_body_states(states, derivs)
+        if seats is not None:
+            seats.update(inputs, derivs)
         for key, model in models.items():
             res = model.simulate(inputs, dt_s, state=svc_state[key])
             svc_state[key] = res.state
@@ -418,7 +434,43 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
         fmss_final=fmss_last["nonlinear"], fmss_time=np.arange(trace.shape[-1]) * every * dt_s,
         fmss_trace=trace, rms=rms, runtime_s=time.perf_counter() - t0,
         fmss_linear_final=fmss_last.get("linear"),
+        **(seats.results() if seats is not None else {}),
     )
+
+
+class _SeatRuns:
+    """The seats of a cabin in a study: inputs (D, S, T, 3) -> seats (D, S, P, T, 3), one batch
+    per model, exact angular acceleration from the plant's state derivatives."""
+
+    def __init__(self, cabin, models, dt_s, gyro_derivative):
+        from kinetosis_ros.models.cabin import GyroDerivative
+
+        self.cabin = cabin
+        self.r_rel_m = cabin.offsets_from((0.0, 0.0, 0.0))   # base_link origin = CG
+        self.dt_s = dt_s
+        self.models = {key: type(model)(model.params) for key, model in models.items()}
+        if gyro_derivative:
+            self.models["gyro"] = type(models["nonlinear"])(models["nonlinear"].params)
+        self.derivative = GyroDerivative(dt_s) if gyro_derivative else None
+        self.state = {key: None for key in self.models}
+        self.last = {}
+
+    def update(self, inputs, state_derivatives):
+        from kinetosis_ros.models.cabin import omega_dot_head_from_state_derivatives, seat_inputs
+
+        exact = seat_inputs(inputs, omega_dot_head_from_state_derivatives(state_derivatives),
+                            self.r_rel_m)
+        for key, model in self.models.items():
+            seat = exact if key != "gyro" else seat_inputs(
+                inputs, self.derivative(inputs.omega_head), self.r_rel_m)
+            res = model.simulate(seat, self.dt_s, state=self.state[key])
+            self.state[key] = res.state
+            self.last[key] = res.fmss[..., -1]
+
+    def results(self):
+        return {"seat_names": self.cabin.names, "seat_fmss_final": self.last["nonlinear"],
+                "seat_fmss_linear_final": self.last.get("linear"),
+                "seat_fmss_gyro_final": self.last.get("gyro")}
 
 
 GUST_STREAM, LOOP_STREAM = 0, 1
