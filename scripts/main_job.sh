@@ -15,7 +15,7 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-42}
 K=.venv/bin/kinetosis
 mkdir -p out
 rm -rf out/report out/graph_bag
-"$K" report out/report
+"$K" report out/report --cabin config/cabin.yaml
 echo "report: out/report/report.md" >&2
 "$K" graph --duration 60 --preset new --seed 1 --lockstep --record out/graph_bag --json > out/graph_summary.json
 "$K" score out/graph_bag --json > out/graph_score.json

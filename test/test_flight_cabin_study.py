@@ -74,3 +74,31 @@ def test_study_cabin_bad_file_exits_2(tmp_path):
                            str(bad), "--duration", "10", "--seeds", "1"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "seats[1].name" in proc.stderr and "duplicate" in proc.stderr
+
+
+def test_cabin_figure_and_report_section(tmp_path, designs, ceti):
+    import matplotlib.image
+
+    from kinetosis_ros.cli.cabin import plot_cabin, study_seats_document
+    from kinetosis_ros.cli.report import _cabin_markdown
+
+    cabin = load_cabin("config/cabin.yaml")
+    run = study.simulate_fmss(designs, ceti, duration_s=60.0, seeds=(0,), cabin=cabin)
+    doc = study_seats_document(cabin, run)
+    png = tmp_path / "cabin.png"
+    plot_cabin(png, cabin, doc)
+    image = matplotlib.image.imread(png)
+    assert image.shape[1] > 2 * image.shape[0] and image[..., :3].std() > 0.05  # three panels
+    md = "\n".join(_cabin_markdown(doc))
+    for seat in cabin.names:
+        assert f"| {seat} |" in md
+    assert "Worst seat: ads33" in md
+
+
+def test_report_refuses_a_bad_cabin_file_before_running(tmp_path):
+    bad = tmp_path / "c.yaml"
+    bad.write_text("imu_position_m: [0, 0, 0]\nseats: [{name: a, position: [0, 0, 0]}]\n")
+    proc = subprocess.run([sys.executable, "-m", "kinetosis_ros.cli.main", "report",
+                           str(tmp_path / "out"), "--quick", "--cabin", str(bad)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "'position'" in proc.stderr

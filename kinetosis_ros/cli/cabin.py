@@ -104,3 +104,48 @@ def print_study_seats(doc):
                       "ok" if s["ranking_ok"] else "BROKEN", *lever_cells(s["name"]))
     Console(file=sys.stdout, soft_wrap=True, width=160).print(table)
     print("worst seat: " + ", ".join(f"{p} {n}" for p, n in doc["worst_seat"].items()))
+
+
+def plot_cabin(path, cabin, doc):
+    """Top view of the cabin, seats coloured by their final FMSS, one panel per preset (PNG).
+
+    Nose up, the aircraft's left on the left (seen from above): horizontal -y, vertical x.
+    """
+    import numpy as np
+
+    from kinetosis_ros.cli.common import matplotlib_pyplot
+
+    plt = matplotlib_pyplot()
+    presets = list(doc["cg"]["fmss_final_mean"])
+    pos = cabin.positions_m
+    fig, axes = plt.subplots(1, len(presets), figsize=(4.2 * len(presets), 5.2), sharey=True)
+    axes = np.atleast_1d(axes)
+    for ax, preset in zip(axes, presets):
+        values = np.array([s["fmss_final_mean"][preset] for s in doc["seats"]])
+        cg = doc["cg"]["fmss_final_mean"][preset]
+        lo, hi = min(values.min(), cg), max(values.max(), cg)
+        dots = ax.scatter(-pos[:, 1], pos[:, 0], c=values, s=520, cmap="viridis", vmin=lo,
+                          vmax=hi, edgecolors="k", marker="s")
+        ax.scatter([0.0], [0.0], c=[cg], s=160, cmap="viridis", vmin=lo, vmax=hi, marker="o",
+                   edgecolors="k")
+        ax.annotate(f"CG {cg:.4f}", (0.0, 0.0), xytext=(0, -16), textcoords="offset points",
+                    ha="center", fontsize=7)
+        for seat, value in zip(doc["seats"], values):
+            x, y = seat["position_m"][0], -seat["position_m"][1]
+            ax.annotate(f"{seat['name']}\n{value:.4f}", (y, x), xytext=(0, 15),
+                        textcoords="offset points", ha="center", fontsize=7)
+        worst = doc["worst_seat"][preset]
+        ax.set_title(f"{preset}: worst {worst}")
+        ax.set_xlabel("-y, m (aircraft's right ->)")
+        ax.set_aspect("equal")
+        ax.grid(True, alpha=0.3)
+        span = max(1.0, float(np.max(np.abs(pos[:, 1]))) + 0.6)
+        ax.set_xlim(-span, span)
+        fig.colorbar(dots, ax=ax, shrink=0.7, label="FMSS after the exposure")
+    axes[0].set_ylabel("x, m (forward)")
+    ax0 = axes[0]
+    ax0.set_ylim(float(pos[:, 0].min()) - 0.8, float(pos[:, 0].max()) + 0.8)
+    fig.suptitle("Kinetosis seat by seat (top view, nose up; mean over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -32,6 +32,9 @@ def register(subparsers):
     p.add_argument("--fig3-points", type=int, default=20, help="log grid points of Fig. 3 (default 20)")
     p.add_argument("--quick", action="store_true",
                    help="short smoke-test settings (120 s, 1 seed, coarse Fig. 3): not the paper's numbers")
+    p.add_argument("--cabin", metavar="CABIN.yaml",
+                   help="also the study seat by seat for this cabin file (e.g. config/cabin.yaml): "
+                   "cabin figure (top view, seats coloured by FMSS, one panel per preset)")
     p.add_argument("--json", action="store_true", help="print report.json's content on stdout")
     p.set_defaults(func=cmd_report)
 
@@ -49,6 +52,11 @@ def cmd_report(args):
     os.makedirs(args.outdir, exist_ok=True)
     if not os.access(args.outdir, os.W_OK):
         raise InputError(f"cannot write to {args.outdir}")
+    from kinetosis_ros.io.cabin import load_cabin
+
+    if args.cabin:
+        load_cabin(args.cabin)   # a bad file fails before the long runs
+    settings["cabin"] = args.cabin
     doc = build_report(args.outdir, settings)
     with open(os.path.join(args.outdir, "report.json"), "w", encoding="utf-8") as f:
         f.write(_json_text(doc))
@@ -111,11 +119,19 @@ def build_report(outdir, settings):
     afcs.plot_sensitivity(fig("fig08_sensitivity_pitch.png"), designs, axes=("pitch",))
     afcs.plot_sensitivity(fig("fig11_sensitivity_roll.png"), designs, axes=("roll",))
 
+    from kinetosis_ros.io.cabin import load_cabin
+
+    cabin = load_cabin(settings["cabin"]) if settings.get("cabin") else None
     _, run, summary, reductions, ceti = afcs.run_presets(
-        "medium", 1.0, settings["seeds"], settings["duration"], desc="report: study")
+        "medium", 1.0, settings["seeds"], settings["duration"], desc="report: study", cabin=cabin)
     afcs.plot_fmss_traces(fig("fig09_fmss_time.png"), run)
     doc["study"] = {"presets": summary, "reduction_pct": reductions, "seeds": list(run.seeds),
                     "duration_s": run.duration_s, "turbulence": ceti.table()}
+    if cabin is not None:
+        from kinetosis_ros.cli.cabin import plot_cabin, study_seats_document
+
+        doc["cabin"] = study_seats_document(cabin, run)
+        plot_cabin(fig("cabin_fmss_seats.png"), cabin, doc["cabin"])
 
     rows = []
     cases = [("light", 1.0), ("medium", 1.0), ("heavy", 1.0)]
@@ -184,6 +200,23 @@ def _fmt(value, digits=2):
     return f"{value:.{digits}f}"
 
 
+def _cabin_markdown(cab):
+    presets = list(cab["cg"]["fmss_final_mean"])
+    lines = ["## The cabin, seat by seat (medium CETI, the same runs)", "",
+             "| seat | x, y, z (m) | " + " | ".join(f"FMSS {p}" for p in presets)
+             + " | ranking holds |", "|---|---|" + "---|" * len(presets) + "---|",
+             "| CG | 0, 0, 0 | " + " | ".join(f"{cab['cg']['fmss_final_mean'][p]:.3f}"
+                                           for p in presets) + " | - |"]
+    for s in cab["seats"]:
+        lines.append(f"| {s['name']} | {', '.join(f'{v:g}' for v in s['position_m'])} | "
+                     + " | ".join(f"{s['fmss_final_mean'][p]:.3f}" for p in presets)
+                     + f" | {'yes' if s['ranking_ok'] else 'no'} |")
+    lines += ["", "Worst seat: " + ", ".join(f"{p} {n}" for p, n in cab["worst_seat"].items())
+              + f"; the ranking {' > '.join(cab['ranking'])} holds in every seat: "
+              f"{cab['ranking_holds_in_every_seat']}.", ""]
+    return lines
+
+
 def render_markdown(doc):
     """report.md: paper numbers next to ours, with the figures."""
     paper = doc["paper"]
@@ -241,6 +274,8 @@ def render_markdown(doc):
                          + f"; peak at {tp['peak_drb_rad_s']:g}, inflection {tp['inflection_drb_rad_s']:g}, "
                          f"turning point ({tp['fraction']:g} per doubling) {tp['turning_drb_rad_s']}")
         lines.append("")
+    if "cabin" in doc:
+        lines += _cabin_markdown(doc["cabin"])
     lines += ["## Figures", ""]
     for name in doc["figures"].values():
         lines.append(f"![{name}]({name})")
