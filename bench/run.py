@@ -36,6 +36,8 @@ CASES = {
                       "case_score", "case_score"),
     "estimator_dds": ("no input dropped, processing p99 < 0.5 ms, stamp->FMSS p99 < 5 ms",
                       "case_estimator", "case_estimator"),
+    "cabin_12_seats_vs_one": ("12 seats <= 3x the cost of one seat (kinetosis score, 1 h bag)",
+                              "case_cabin", "case_cabin"),
 }
 """Case name -> (target, module in bench/, function(quick) -> record); imported when run."""
 
