@@ -263,3 +263,13 @@ def test_any_parsed_yaml_is_a_cabin_or_an_input_error(data):
     except InputError:
         return
     assert all(np.isfinite(cabin.positions_m).all() for _ in [0]) and cabin.seats
+
+
+def test_lever_arm_matrix_form_equals_the_cross_products():
+    from kinetosis_ros.models.cabin import lever_arm_specific_force
+
+    rng = np.random.default_rng(7)
+    w, w_dot, r = rng.normal(size=(2, 50, 3)), rng.normal(size=(2, 50, 3)), rng.normal(size=(4, 3))
+    expected = (np.cross(w_dot[:, None], r[None, :, None]) +
+                np.cross(w[:, None], np.cross(w[:, None], r[None, :, None])))
+    np.testing.assert_allclose(lever_arm_specific_force(w, w_dot, r), expected, rtol=0, atol=1e-13)
