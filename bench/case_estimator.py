@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import Check, case_result, imu_arrays, log
-from kinetosis_ros.nodes.common import reserve_domain_id
+from kinetosis_ros.processes import reserve_domain_id
 
 RATE_HZ = 1000.0
 PROCESSING_P99_LIMIT_S = 0.5e-3
@@ -79,7 +79,7 @@ def _wait_for_outputs(ready, n, patience_s=10.0, limit_s=120.0):
 
 def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as-shipped"):
     """Start estimator and listener, publish for ``duration_s``; returns the three results."""
-    from kinetosis_ros.nodes.common import ManagedProcess
+    from kinetosis_ros.processes import ManagedProcess
 
     domain, lock = reserve_domain_id()
     try:

@@ -26,10 +26,11 @@ FMSS_TOL = 1e-9
 
 
 def _designs():
-    from kinetosis_ros.flight.design import PRESETS, design_preset
+    from kinetosis_ros.contract import PRESET_NAMES
+    from kinetosis_ros.flight.design import design_preset
     from kinetosis_ros.flight.turbulence import ceti_table
 
-    designs = [design_preset(name) for name in PRESETS]
+    designs = [design_preset(name) for name in PRESET_NAMES]
     return designs, ceti_table(designs[0].plant, "medium", 1.0)
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetosis_ros.models.parameters import G_MPS2
+from kinetosis_ros.contract import STANDARD_GRAVITY_MPS2
 
 
 # ---------------------------------------------------------------------------------------------
@@ -221,7 +221,7 @@ class MultiAxisMotion:
         """Ideal IMU ``(specific_force_flu, angular_velocity_flu, orientation_xyzw)``."""
         from kinetosis_ros.models.frames import imu_from_body_states
 
-        return imu_from_body_states(*self.states(t_s), g=G_MPS2)
+        return imu_from_body_states(*self.states(t_s), g=STANDARD_GRAVITY_MPS2)
 
 
 def imu_arrays(duration_s, rate_hz=100.0, motion=None):

@@ -55,7 +55,7 @@ def publisher(out, duration_s, rate_hz, ready, depth):
     from sensor_msgs.msg import Imu
 
     from bench.common import imu_arrays
-    from kinetosis_ros.nodes.common import reliable_qos
+    from kinetosis_ros.nodes.qos import reliable_qos
 
     _, s, w, q = imu_arrays(duration_s, rate_hz)
     n = s.shape[0]
@@ -107,7 +107,7 @@ def listener(out, ready, depth):
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.executors import ExternalShutdownException
 
-    from kinetosis_ros.nodes.common import reliable_qos
+    from kinetosis_ros.nodes.qos import reliable_qos
 
     rclpy.init()
     node = rclpy.create_node("bench_fmss_listener")
@@ -146,7 +146,7 @@ def listener(out, ready, depth):
     try:
         # The harness must stay light so that its own backlog does not add to the latency
         # measured: rclpy's C++ events executor where it exists.
-        from kinetosis_ros.nodes.common import make_executor, spin
+        from kinetosis_ros.nodes.lifecycle import make_executor, spin
 
         spin(node, make_executor(node, "events")[0])
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -164,8 +164,8 @@ def listener(out, ready, depth):
 def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipped"):
     """The node as shipped, started by its own ``run_node`` main loop; ``executor`` is its
     ``executor`` parameter (``auto`` as shipped)."""
-    from kinetosis_ros.nodes.common import run_node
     from kinetosis_ros.nodes.kinetosis_estimator import KinetosisEstimator
+    from kinetosis_ros.nodes.lifecycle import run_node
 
     class TimedEstimator(KinetosisEstimator):
         """The node, with every IMU callback timed from entry to return (perf_counter)."""
@@ -237,8 +237,9 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
 
     parts = {}
     if breakdown:   # time the pieces of the callback too (~1 us of overhead each)
-        import kinetosis_ros.nodes.kinetosis_estimator as ke
         from rclpy.publisher import Publisher
+
+        import kinetosis_ros.nodes.kinetosis_estimator as ke
 
         def timed(name, fn):
             times = parts.setdefault(name, [])

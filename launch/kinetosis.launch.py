@@ -23,13 +23,15 @@ try:
 except ImportError:  # the project's venv has rclpy but not ros2 launch: keep importable
     LaunchDescription = None
 
-PACKAGE = "kinetosis_ros"
+from kinetosis_ros.contract import PRESET_NAMES, TURBULENCE_LEVELS, graph_topics  # noqa: E402
+from kinetosis_ros.executables import PACKAGE  # noqa: E402
+
 ARGUMENTS = {
-    "preset": ("new", "ACAH design: ads33 | new | aggressive"),
+    "preset": ("new", "ACAH design: " + " | ".join(PRESET_NAMES)),
     "lockstep": ("false", "deterministic lock-step mode driven by /clock"),
     "duration": ("0.0", "simulated duration, s (0 = until stopped)"),
     "seed": ("1", "turbulence seed"),
-    "turbulence": ("medium", "CETI level: none | light | medium | heavy"),
+    "turbulence": ("medium", "CETI level: " + " | ".join(TURBULENCE_LEVELS)),
     "rate": ("100.0", "plant / control / IMU rate, Hz"),
     "record": ("", "bag directory to record to (empty = no recorder)"),
     "params_file": ("", "ROS parameter file (default: share/kinetosis_ros/config/kinetosis.yaml)"),
@@ -39,7 +41,6 @@ ARGUMENTS = {
 def _nodes(context):
     from ament_index_python.packages import get_package_share_directory
 
-    from kinetosis_ros.cli.graph import GRAPH_TOPICS
 
     arg = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
     lockstep = arg["lockstep"].lower() in ("true", "1", "yes")
@@ -73,7 +74,8 @@ def _nodes(context):
         nodes.insert(0, Node(
             package=PACKAGE, executable="recorder", name="recorder", output="screen",
             parameters=[params_file, {**common, "output": arg["record"], "stamp_source": "header",
-                                      "topic_types": [f"{t}={m}" for t, m in GRAPH_TOPICS.items()]}]))
+                                      "topic_types": [f"{t}={m}" for t, m
+                                                      in graph_topics().items()]}]))
     return nodes
 
 

@@ -1,6 +1,8 @@
 """Synthetic rigid-body motion with analytic derivatives, for tests of the input paths."""
 import numpy as np
 
+from kinetosis_ros.models.frames import imu_from_body_states
+
 
 def sine_motion(t, components, seed=0):
     """States (T, 9) and exact derivatives (T, 9) built from sums of sines.
@@ -29,3 +31,19 @@ def sine_motion(t, components, seed=0):
     for i in (3, 4, 5):
         xdot[:, i] = np.gradient(x[:, i], t)
     return x, xdot
+
+
+def pitch_and_heave_motion(n, dt=0.01, t0_ns=5_000_000_000):
+    """An ideal IMU on a body pitching 0.15 rad at 0.25 Hz while heaving 1 m/s^2 at 0.2 Hz."""
+    t = np.arange(n) * dt
+    wp, wh = 2 * np.pi * 0.25, 2 * np.pi * 0.2
+    x = np.zeros((n, 9))
+    xdot = np.zeros((n, 9))
+    x[:, 7] = 0.15 * np.sin(wp * t)                  # theta
+    x[:, 4] = 0.15 * wp * np.cos(wp * t)             # q = theta_dot
+    xdot[:, 7] = x[:, 4]
+    xdot[:, 4] = -0.15 * wp**2 * np.sin(wp * t)
+    x[:, 2] = -1.0 / wh * np.cos(wh * t)             # w with w_dot = sin
+    xdot[:, 2] = np.sin(wh * t)
+    s, w, q = imu_from_body_states(x, xdot)
+    return t0_ns + (np.arange(n) * dt * 1e9).round().astype(np.int64), s, w, q

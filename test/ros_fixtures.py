@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from kinetosis_ros.nodes.common import ManagedProcess, reserve_domain_id  # noqa: F401 (re-exported)
+from kinetosis_ros.processes import ManagedProcess, reserve_domain_id  # noqa: F401 (re-exported)
 
 def isolated_ros_env(domain_id, base=None):
     """Environment for a process on ``domain_id`` that only discovers peers on this host."""
@@ -40,7 +40,7 @@ def isolated_ros_env(domain_id, base=None):
 
 RosProcess = ManagedProcess
 """A child process in its own process group with its output in a log file (see
-kinetosis_ros.nodes.common.ManagedProcess, which ``kinetosis graph`` uses too)."""
+kinetosis_ros.processes.ManagedProcess, which ``kinetosis graph`` uses too)."""
 
 
 class ProcessSet:

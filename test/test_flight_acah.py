@@ -3,10 +3,10 @@ import control
 import numpy as np
 import pytest
 
+from kinetosis_ros.contract import AXES, PRESET_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight import acah
-from kinetosis_ros.flight.decoupling import AXES
-from kinetosis_ros.flight.design import PAPER_DRB_RAD_S, PRESETS, design_acah, design_preset
+from kinetosis_ros.flight.design import PAPER_DRB_RAD_S, design_acah, design_preset
 
 PAPER_TARGETS = {"ads33": (0.9, 0.5), "new": (1.0, 1.58), "aggressive": (3.28, 4.42)}
 """Paper Table 1 and 'Controller Adaption' (roll, pitch), rad/s."""
@@ -14,7 +14,7 @@ PAPER_TARGETS = {"ads33": (0.9, 0.5), "new": (1.0, 1.58), "aggressive": (3.28, 4
 
 @pytest.fixture(scope="module")
 def designs():
-    return {name: design_preset(name) for name in PRESETS}
+    return {name: design_preset(name) for name in PRESET_NAMES}
 
 
 def drb_from_python_control(design, axis):
@@ -27,7 +27,7 @@ def drb_from_python_control(design, axis):
     return np.interp(-3.0, mag_db[k - 1:k + 1], w[k - 1:k + 1])
 
 
-@pytest.mark.parametrize("name", PRESETS)
+@pytest.mark.parametrize("name", PRESET_NAMES)
 def test_preset_meets_paper_drbs_within_2_percent_at_pm_60(designs, name):
     design = designs[name]
     roll, pitch = PAPER_TARGETS[name]
@@ -120,7 +120,7 @@ def test_a_pure_delay_takes_exactly_omega_c_tau_off_the_phase_margin(designs):
 
 
 def test_without_unmodelled_dynamics_the_check_equals_the_design_evaluation(designs):
-    for name in PRESETS:
+    for name in PRESET_NAMES:
         d = designs[name]
         for axis in AXES:
             a = acah.evaluate_loop(d.gains[axis], d.channel_poles(axis), axis)

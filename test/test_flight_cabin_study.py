@@ -6,8 +6,9 @@ import sys
 import numpy as np
 import pytest
 
+from kinetosis_ros.contract import PRESET_NAMES
 from kinetosis_ros.flight import study
-from kinetosis_ros.flight.design import PRESETS, design_preset
+from kinetosis_ros.flight.design import design_preset
 from kinetosis_ros.flight.turbulence import ceti_table
 from kinetosis_ros.io.cabin import load_cabin
 from kinetosis_ros.models.cabin import Cabin, Seat
@@ -15,7 +16,7 @@ from kinetosis_ros.models.cabin import Cabin, Seat
 
 @pytest.fixture(scope="module")
 def designs():
-    return [design_preset(name) for name in PRESETS]
+    return [design_preset(name) for name in PRESET_NAMES]
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +54,8 @@ def test_study_cabin_cli_reports_seats_ranking_and_drb_leverage():
     names = [s["name"] for s in doc["seats"]]
     assert names == list(load_cabin("config/cabin.yaml").names)
     for s in doc["seats"]:
-        assert set(s["fmss_final_mean"]) == set(PRESETS)
-        ranked = sorted(PRESETS, key=lambda p: -s["fmss_final_mean"][p])
+        assert set(s["fmss_final_mean"]) == set(PRESET_NAMES)
+        ranked = sorted(PRESET_NAMES, key=lambda p: -s["fmss_final_mean"][p])
         assert s["ranking_ok"] == (ranked == doc["ranking"])
     assert doc["ranking_holds_in_every_seat"] == all(s["ranking_ok"] for s in doc["seats"])
     for preset, seat in doc["worst_seat"].items():

@@ -2,10 +2,11 @@
 import numpy as np
 import pytest
 
+from kinetosis_ros.contract import CONTROL_NAMES
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.flight.plant import (
-    CONTROL_NAMES, CONTROL_RANGES_DEG, FT_TO_M, STATE_NAMES, heave_control_derivative_bemt,
-    load_source_data, westland_lynx_hover)
+from kinetosis_ros.flight.plant import (CONTROL_RANGES_DEG, FT_TO_M, STATE_NAMES,
+                                        heave_control_derivative_bemt, load_source_data,
+                                        westland_lynx_hover)
 
 # Eigenvalues of the WestlandLynx.m state matrix (Skogestad & Postlethwaite 2005), computed from
 # the stored source matrix with numpy: the unstable pair is the hover phugoid-like mode.

@@ -3,16 +3,16 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from kinetosis_ros.contract import AXES, PRESET_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight import acah, study
-from kinetosis_ros.flight.decoupling import AXES
-from kinetosis_ros.flight.design import PRESETS, design_preset
+from kinetosis_ros.flight.design import design_preset
 from kinetosis_ros.flight.turbulence import ceti_table
 
 
 @pytest.fixture(scope="module")
 def designs():
-    return [design_preset(name) for name in PRESETS]
+    return [design_preset(name) for name in PRESET_NAMES]
 
 
 @pytest.fixture(scope="module")
@@ -150,9 +150,9 @@ def test_a_run_depends_on_seed_and_design_only_not_on_batch_or_chunks(designs, c
 
 
 def test_plant_sim_turbulence_is_the_study_gust_stream(designs, ceti):
-    """nodes.common.StudyTurbulence (the ROS plant's gusts) = the study's CETI states mapped to
+    """flight.sampled.StudyTurbulence (the ROS plant's gusts) = the study's CETI states mapped to
     the plant input, for a seed, sample by sample."""
-    from kinetosis_ros.nodes.common import StudyTurbulence
+    from kinetosis_ros.flight.sampled import StudyTurbulence
 
     dt, T, seed = 0.05, 400, 2
     disc = study.discretize([study.closed_loop(d, ceti) for d in designs], dt)

@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
+from kinetosis_ros.contract import CONTROL_NAMES
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.flight.plant import CONTROL_NAMES, STATE_NAMES, westland_lynx_hover
+from kinetosis_ros.flight.plant import STATE_NAMES, westland_lynx_hover
 from kinetosis_ros.flight.turbulence import (
     GUST_NAMES, W20_KT, ceti_table, control_equivalence, dryden_break_frequencies,
     dryden_low_altitude)

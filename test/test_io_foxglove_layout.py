@@ -1,26 +1,30 @@
 """config/foxglove_layout.json opens on the live graph or a bag with standard types only: every
 plotted message path resolves, field by field, in the ROS 2 Jazzy definitions of the topic's
-standard message type, and every topic is one the graph publishes (nodes.common) or
-``kinetosis score --out`` writes (io.results)."""
+standard message type, and every topic is one the graph publishes or ``kinetosis score --out``
+writes (both take their names from kinetosis_ros.contract)."""
 import json
 import re
 from pathlib import Path
 
 import pytest
 
+import numpy as np
+
+from kinetosis_ros import contract
 from kinetosis_ros.io import ros_messages as rm
-from kinetosis_ros.io.results import CONFLICT_TOPIC, FMSS_TOPIC
-from kinetosis_ros.nodes import common
+
+FMSS_TOPIC = "/" + contract.MODEL_TOPICS["fmss"][0]
+CONFLICT_TOPIC = "/" + contract.MODEL_TOPICS["conflict"][0]
 
 LAYOUT = Path(__file__).resolve().parents[1] / "config" / "foxglove_layout.json"
 
 TOPIC_TYPES = {
-    "/" + common.TOPIC_IMU: rm.IMU,
-    "/" + common.TOPIC_ODOM: rm.ODOMETRY,
-    "/" + common.TOPIC_CONTROLS: rm.JOINT_STATE,
-    common.TOPIC_DIAGNOSTICS: rm.DIAGNOSTIC_ARRAY,
-    **{"/" + common.TOPIC_FMSS[m]: rm.VECTOR3_STAMPED for m in common.TOPIC_FMSS},
-    **{"/" + common.TOPIC_CONFLICT[m]: rm.VECTOR3_STAMPED for m in common.TOPIC_CONFLICT},
+    "/" + contract.TOPIC_IMU: contract.IMU,
+    "/" + contract.TOPIC_ODOM: contract.ODOMETRY,
+    "/" + contract.TOPIC_CONTROLS: contract.JOINT_STATE,
+    contract.TOPIC_DIAGNOSTICS: contract.DIAGNOSTIC_ARRAY,
+    **{"/" + contract.TOPIC_FMSS[m]: contract.VECTOR3_STAMPED for m in contract.TOPIC_FMSS},
+    **{"/" + contract.TOPIC_CONFLICT[m]: contract.VECTOR3_STAMPED for m in contract.TOPIC_CONFLICT},
 }
 
 
@@ -77,9 +81,27 @@ def test_layout_panels_and_message_paths_resolve_in_standard_types():
             CONFLICT_TOPIC.format(model="linear")} <= seen
 
 
-def test_result_bag_topics_match_the_estimator_topics():
-    """The scored bag uses the estimator's topic names, so the same layout shows both."""
+def test_result_bag_topics_match_the_estimator_topics(tmp_path):
+    """The scored bag uses the estimator's topic names, so the same layout shows both: a
+    result bag written by io.results holds exactly the graph's model topics and types."""
+    from rosbags.highlevel import AnyReader
+
+    from kinetosis_ros.io.results import BagSink
+
+    sink = BagSink(tmp_path / "scored")
+    sink.open(contract.MODEL_NAMES)
+    conflict = {m: np.zeros((2, 3)) for m in contract.MODEL_NAMES}
+    sink.write(np.array([0, 10_000_000]), {m: np.zeros(2) for m in contract.MODEL_NAMES},
+               conflict)
+    sink.close()
+    with AnyReader([tmp_path / "scored"]) as reader:
+        written = {c.topic: c.msgtype for c in reader.connections}
+    graph = contract.graph_topics()
     for m in ("nonlinear", "linear"):
-        assert FMSS_TOPIC.format(model=m) == "/" + common.TOPIC_FMSS[m]
-        assert CONFLICT_TOPIC.format(model=m) == "/" + common.TOPIC_CONFLICT[m]
-    assert pytest.approx(common.STANDARD_GRAVITY) == rm.GRAVITY
+        assert FMSS_TOPIC.format(model=m) == "/" + contract.TOPIC_FMSS[m]
+        assert CONFLICT_TOPIC.format(model=m) == "/" + contract.TOPIC_CONFLICT[m]
+        for topic in (FMSS_TOPIC.format(model=m), CONFLICT_TOPIC.format(model=m)):
+            assert written[topic] == graph[topic]
+    assert set(written) == {FMSS_TOPIC.format(model=m) for m in contract.MODEL_NAMES} | \
+        {CONFLICT_TOPIC.format(model=m) for m in contract.MODEL_NAMES}
+    assert pytest.approx(9.81) == contract.STANDARD_GRAVITY_MPS2

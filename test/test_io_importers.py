@@ -12,15 +12,16 @@ import struct
 import numpy as np
 import pytest
 
+from kinetosis_ros import contract
 from kinetosis_ros.cli.main import main
-from kinetosis_ros.io import frames
 from kinetosis_ros.io import ros_messages as rm
 from kinetosis_ros.io.synthetic import SineMotion, write_imu_bag
+from kinetosis_ros.models import frames
 
 pytest.importorskip("pyulog")
 pytest.importorskip("pymavlink")
 
-G = rm.GRAVITY
+G = contract.STANDARD_GRAVITY_MPS2
 
 
 # ---------------------------------------------------------------------------------------------
@@ -98,7 +99,7 @@ def read_imu_bag(path):
 
     with open_bag(path) as bag:
         assert list(bag.topics) == ["/imu"]
-        return rm.imu_messages_to_arrays(bag.deserialize(r, rm.IMU)
+        return rm.imu_messages_to_arrays(bag.deserialize(r, contract.IMU)
                                          for _, _, r in bag.raw_messages(["/imu"]))
 
 

@@ -7,7 +7,11 @@ analytic FRD/NED -> FLU/ENU maps.
 import numpy as np
 import pytest
 
-from kinetosis_ros.io import frames, ros_messages as rm
+from kinetosis_ros import contract
+from kinetosis_ros.io import cdr
+from kinetosis_ros.io import ros_messages as rm
+from kinetosis_ros.io.cdr import cdr_header_stamp_ns
+from kinetosis_ros.models import frames
 
 TS = rm.default_typestore()
 
@@ -35,7 +39,7 @@ def test_imu_round_trip_keeps_every_field(name, types):
     np.testing.assert_allclose(q2, q, atol=1e-15)
     np.testing.assert_allclose(w, [0.1, -0.2, 0.3])
     np.testing.assert_allclose(s, [0.5, 0.0, 9.81])
-    assert ok and rm.message_type_name(msg) == rm.IMU
+    assert ok and rm.message_type_name(msg) == contract.IMU
 
 
 @pytest.mark.parametrize("name,types", RESOLVERS, ids=[r[0] for r in RESOLVERS])
@@ -56,9 +60,9 @@ def test_odometry_accel_vector_joint_diag_round_trip(name, types):
     assert rm.accel_to_arrays(acc)[0] == 7
     np.testing.assert_allclose(rm.accel_to_arrays(acc)[1], [1, -2, 3])
 
-    vec = rm.build_vector3_stamped(types, 2 * rm.NS_PER_S + 3, "base_link", [0.5, 0.25, -1])
+    vec = rm.build_vector3_stamped(types, 2 * contract.NS_PER_S + 3, "base_link", [0.5, 0.25, -1])
     stamp, xyz, frame = rm.vector3_stamped_to_array(vec)
-    assert stamp == 2 * rm.NS_PER_S + 3 and frame == "base_link"
+    assert stamp == 2 * contract.NS_PER_S + 3 and frame == "base_link"
     np.testing.assert_allclose(xyz, [0.5, 0.25, -1])
 
     js = rm.build_joint_state(types, 9, ["collective", "lateral"], [12.5, -3.0])
@@ -88,9 +92,9 @@ def test_rclpy_messages_serialise_like_rosbags_ones():
     a = rm.build_imu(rm.rclpy_types(), *args)
     b = rm.build_imu(rm.typestore_types(TS), *args)
     rclpy_bytes = bytes(serialize_message(a))
-    rosbags_bytes = bytes(TS.serialize_cdr(b, rm.IMU))
+    rosbags_bytes = bytes(TS.serialize_cdr(b, contract.IMU))
     assert len(rclpy_bytes) == len(rosbags_bytes)
-    assert _padding_free(rclpy_bytes, rm.IMU) == rosbags_bytes
+    assert _padding_free(rclpy_bytes, contract.IMU) == rosbags_bytes
 
 
 def test_imu_cdr_fast_path_equals_rosbags_deserialiser():
@@ -106,16 +110,16 @@ def test_imu_cdr_fast_path_equals_rosbags_deserialiser():
         msg = rm.build_imu(types, int(stamps[i]), "imu_link", q[i], w[i], s[i])
         if i == 3:
             msg.orientation_covariance[0] = -1.0
-        raws.append(TS.serialize_cdr(msg, rm.IMU))
-    fast = rm.imu_cdr_to_arrays(raws)
-    slow = rm.imu_messages_to_arrays(TS.deserialize_cdr(r, rm.IMU) for r in raws)
+        raws.append(TS.serialize_cdr(msg, contract.IMU))
+    fast = cdr.imu_cdr_to_arrays(raws)
+    slow = rm.imu_messages_to_arrays(TS.deserialize_cdr(r, contract.IMU) for r in raws)
     for field in ("stamp_ns", "orientation_xyzw", "angular_velocity_flu", "specific_force_flu",
                   "has_orientation"):
         np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field))
     assert not fast.has_orientation[3] and fast.has_orientation.sum() == n - 1
     # Different frame_id lengths in one batch -> not uniform -> caller must fall back.
-    other = TS.serialize_cdr(rm.build_imu(types, 0, "x", q[0], w[0], s[0]), rm.IMU)
-    assert rm.imu_cdr_to_arrays(raws[:2] + [other]) is None
+    other = TS.serialize_cdr(rm.build_imu(types, 0, "x", q[0], w[0], s[0]), contract.IMU)
+    assert cdr.imu_cdr_to_arrays(raws[:2] + [other]) is None
 
 
 def test_frd_ned_to_flu_enu_known_rotations():
@@ -148,7 +152,8 @@ def test_frd_ned_to_flu_enu_known_rotations():
     rhs = frames.vector_enu_from_ned(frames.quaternion_rotate(q, frames.vector_flu_from_frd(v)))
     np.testing.assert_allclose(lhs, rhs, atol=1e-12)
     # Accelerometer at rest, level: FRD reads -g on z, FLU +g (REP-145).
-    np.testing.assert_allclose(frames.vector_flu_from_frd([0, 0, -rm.GRAVITY]), [0, 0, rm.GRAVITY])
+    g = contract.STANDARD_GRAVITY_MPS2
+    np.testing.assert_allclose(frames.vector_flu_from_frd([0, 0, -g]), [0, 0, g])
 
 
 def test_euler_quaternion_round_trip_and_continuity():
@@ -172,10 +177,10 @@ def test_imu_from_cdr_equals_the_deserialised_message(frame_id, little_endian):
     for has_orientation in (True, False):
         q = frames.quaternion_normalize(rng.normal(size=4))
         w, s = rng.normal(size=3), rng.normal(size=3) + [0, 0, 9.81]
-        msg = rm.build_imu(types, 1_700_000_123_456_789_012 % (2**31 * rm.NS_PER_S), frame_id,
+        msg = rm.build_imu(types, 1_700_000_123_456_789_012 % (2**31 * contract.NS_PER_S), frame_id,
                            q if has_orientation else None, w, s)
-        raw = bytes(TS.serialize_cdr(msg, rm.IMU, little_endian=little_endian))
-        stamp, q2, w2, s2, ok = rm.imu_from_cdr(raw)
+        raw = bytes(TS.serialize_cdr(msg, contract.IMU, little_endian=little_endian))
+        stamp, q2, w2, s2, ok = cdr.imu_from_cdr(raw)
         ref = rm.imu_to_arrays(msg)
         assert stamp == ref[0] and ok is has_orientation
         assert (q2, w2, s2) == (tuple(ref[1]), tuple(ref[2]), tuple(ref[3]))   # bit-exact
@@ -185,26 +190,32 @@ def test_imu_from_cdr_rejects_truncated_and_declines_other_encodings():
     from kinetosis_ros.errors import InputError
 
     msg = rm.build_imu(rm.typestore_types(TS), 5, "base_link", [0, 0, 0, 1], [0, 0, 0], [0, 0, 9.81])
-    raw = bytes(TS.serialize_cdr(msg, rm.IMU))
+    raw = bytes(TS.serialize_cdr(msg, contract.IMU))
     for cut in (0, 3, 15, 40, len(raw) - 1):
         with pytest.raises(InputError, match="malformed sensor_msgs/Imu"):
-            rm.imu_from_cdr(raw[:cut])
-    assert rm.imu_from_cdr(b"\x00\x07" + raw[2:]) is None   # e.g. XCDR2: generic path
+            cdr.imu_from_cdr(raw[:cut])
+    assert cdr.imu_from_cdr(b"\x00\x07" + raw[2:]) is None   # e.g. XCDR2: generic path
     huge_frame_id = raw[:12] + (10**6).to_bytes(4, "little") + raw[16:]
     with pytest.raises(InputError, match="malformed"):
-        rm.imu_from_cdr(huge_frame_id)
+        cdr.imu_from_cdr(huge_frame_id)
 
 
 @pytest.mark.parametrize("frame_id", ["", "base_link", "a_longer_frame_id_12345"])
 def test_vector3_stamped_cdr_is_byte_identical_to_the_serialiser(frame_id):
     types = rm.typestore_types(TS)
-    enc = rm.Vector3StampedCdr(frame_id)
-    for stamp, xyz in ((0, (0.0, 0.0, 0.0)), (2 * rm.NS_PER_S + 3, (0.5, -1e-300, 19.99)),
-                       (2**31 * rm.NS_PER_S - 1, (np.pi, -np.e, 1e300))):
+    enc = cdr.Vector3StampedCdr(frame_id)
+    for stamp, xyz in ((0, (0.0, 0.0, 0.0)), (2 * contract.NS_PER_S + 3, (0.5, -1e-300, 19.99)),
+                       (2**31 * contract.NS_PER_S - 1, (np.pi, -np.e, 1e300))):
         ref = bytes(TS.serialize_cdr(rm.build_vector3_stamped(types, stamp, frame_id, xyz),
-                                     rm.VECTOR3_STAMPED))
+                                     contract.VECTOR3_STAMPED))
         ours = enc.encode(stamp, *xyz)
         assert ours == ref
-        back = TS.deserialize_cdr(ours, rm.VECTOR3_STAMPED)
+        back = TS.deserialize_cdr(ours, contract.VECTOR3_STAMPED)
         assert rm.vector3_stamped_to_array(back)[0] == stamp
         assert back.header.frame_id == frame_id
+
+
+def test_cdr_header_stamp_reads_both_byte_orders():
+    little = bytes([0, 1, 0, 0]) + (7).to_bytes(4, "little") + (9).to_bytes(4, "little")
+    big = bytes([0, 0, 0, 0]) + (7).to_bytes(4, "big") + (9).to_bytes(4, "big")
+    assert cdr_header_stamp_ns(little) == cdr_header_stamp_ns(big) == 7_000_000_009

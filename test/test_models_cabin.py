@@ -7,11 +7,11 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from kinetosis_ros.contract import STANDARD_GRAVITY_MPS2
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.cabin import load_cabin
 from kinetosis_ros.models import frames
 from kinetosis_ros.models.cabin import Cabin, CabinStream, GyroDerivative, Seat, seat_inputs
-from kinetosis_ros.models.parameters import G_MPS2
 from kinetosis_ros.models.svc_linear import LinearSVC
 from kinetosis_ros.models.svc_nonlinear import NonlinearSVC
 from motion import sine_motion
@@ -55,7 +55,7 @@ def _imu_at_point_of_rolling_body(t, d_left_m):
     # world (level ENU-like axes at the CG, x forward, y left, z up): y_w = d cos phi, z_w = d sin phi
     a_world = np.stack([np.zeros_like(t), -d_left_m * (ddphi * np.sin(phi) + dphi**2 * np.cos(phi)),
                         d_left_m * (ddphi * np.cos(phi) - dphi**2 * np.sin(phi))], -1)
-    s_world = a_world + np.array([0.0, 0.0, G_MPS2])  # specific force = a - g, g = (0, 0, -g)
+    s_world = a_world + np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])  # specific force = a - g, g = (0, 0, -g)
     c, s = np.cos(phi), np.sin(phi)
     # body FLU <- world: transpose of the rotation about x by phi (FLU roll right-wing-down is -phi
     # in FRD; here phi is about +x of FLU)
@@ -127,7 +127,7 @@ def _imu_of_rigid_motion(t_fine, h, r_frd_m):
     a_ned = _stencil_derivative(p, h, 2)
     R_dot = _stencil_derivative(R, h, 1)
     Rm = R[4:-4]
-    s_frd = np.einsum("tji,tj->ti", Rm, a_ned - np.array([0.0, 0.0, G_MPS2]))
+    s_frd = np.einsum("tji,tj->ti", Rm, a_ned - np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2]))
     W = np.einsum("tji,tjk->tik", Rm, R_dot)  # R^T R' = [omega x]
     omega_frd = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], -1)
     q = frames.quaternion_enu_flu_from_euler(phi[4:-4], theta[4:-4], psi[4:-4])

@@ -4,6 +4,7 @@ import pytest
 
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models import frames
+from kinetosis_ros.models.frames import body_state_from_odometry_scalar, imu_from_body_states
 from kinetosis_ros.models.pipeline import fmss_from_body_states, fmss_from_imu
 from motion import sine_motion
 
@@ -107,3 +108,121 @@ def test_bad_state_inputs_are_named():
     x = np.zeros((5, 9)); x[2, 7] = np.inf
     with pytest.raises(InputError, match="non-finite"):
         frames.head_inputs_from_body_states(x, np.zeros((5, 9)))
+
+
+def test_odometry_round_trip_gives_frd_states():
+    """FRD states -> (FLU twist, ENU quaternion) -> body_state_from_odometry_scalar: identity."""
+    from kinetosis_ros.models.frames import head_from_body, quaternion_enu_flu_from_euler
+
+    x = np.array([1.0, -0.5, 0.2, 0.1, -0.05, 0.02, 0.3, -0.2, 1.0])
+    q = quaternion_enu_flu_from_euler(x[6], x[7], x[8])
+    np.testing.assert_allclose(body_state_from_odometry_scalar(
+        head_from_body(x[:3]), head_from_body(x[3:6]), q), x, atol=1e-12)
+
+
+def test_scalar_frame_conversions_equal_frames_module():
+    """The nodes' one-sample conversions equal models.frames' vectorised ones (1e-12)."""
+    from kinetosis_ros.models.frames import (euler_from_quaternion_enu_flu,
+                                             quaternion_enu_flu_from_euler,
+                                             rotation_matrix_from_quaternion)
+    from kinetosis_ros.models.frames import (euler_from_quaternion_enu_flu_scalar,
+                                             imu_from_body_state_scalar,
+                                             quaternion_enu_flu_from_euler_scalar,
+                                             rotation_enu_flu_scalar)
+
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        x = rng.normal(size=9) * [3, 3, 1, 0.5, 0.5, 0.5, 0.8, 0.6, 3]
+        xdot = rng.normal(size=9)
+        q_ref = quaternion_enu_flu_from_euler(x[6], x[7], x[8])
+        q = quaternion_enu_flu_from_euler_scalar(x[6], x[7], x[8])
+        np.testing.assert_allclose(q, q_ref, atol=1e-12)
+        np.testing.assert_allclose(rotation_enu_flu_scalar(q), rotation_matrix_from_quaternion(q_ref),
+                                   atol=1e-12)
+        np.testing.assert_allclose(euler_from_quaternion_enu_flu_scalar(q),
+                                   euler_from_quaternion_enu_flu(q_ref), atol=1e-9)
+        for got, ref in zip(imu_from_body_state_scalar(x, xdot), imu_from_body_states(x, xdot)):
+            np.testing.assert_allclose(got, ref, atol=1e-12)
+
+
+def test_online_step_head_inputs_equal_frames_module():
+    """The hot path's per-sample frames equal models.frames.head_inputs_from_imu (1e-12)."""
+    from kinetosis_ros.models.frames import head_inputs_from_imu
+    from kinetosis_ros.models.online import OneSampleStep
+    from kinetosis_ros.models.parameters import SVCParams
+
+    rng = np.random.default_rng(4)
+    q = rng.normal(size=(50, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    s = rng.normal(size=(50, 3)) * 3 + [0, 0, 9.81]
+    w = rng.normal(size=(50, 3))
+    ref = head_inputs_from_imu(s, w, q)
+    step = OneSampleStep(SVCParams(), 0.01, ("nonlinear", "linear"))
+    for k in range(50):
+        u9, a_body, euler = step.head_inputs(s[k], w[k], q[k])
+        np.testing.assert_allclose(u9[0:3], ref.a_head[k], atol=1e-12)
+        np.testing.assert_allclose(u9[3:6], ref.omega_head[k], atol=1e-12)
+        np.testing.assert_allclose(u9[6:9], ref.gravity_head[k], atol=1e-12)
+        np.testing.assert_allclose(a_body, ref.a_body[k], atol=1e-12)
+        np.testing.assert_allclose(euler, ref.euler_body[k], atol=1e-9)
+
+
+def _random_unit_quaternions(rng, n):
+    q = rng.normal(size=(n, 4))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def test_scalar_quaternion_product_equals_array_product():
+    """quaternion_multiply_scalar (the plant's hot path) = quaternion_multiply (1e-15)."""
+    rng = np.random.default_rng(11)
+    a, b = _random_unit_quaternions(rng, 200), _random_unit_quaternions(rng, 200)
+    ref = frames.quaternion_multiply(a, b)
+    for k in range(200):
+        np.testing.assert_allclose(frames.quaternion_multiply_scalar(a[k], b[k]), ref[k],
+                                   atol=1e-15)
+
+
+def test_log_attitude_path_equals_matrix_path_of_the_models():
+    """The flight-log path (Euler ZYX -> q_ned_frd -> q_enu_flu by quaternion products) and the
+    models' matrix path (R_ned_frd -> R_enu_flu -> Shepperd) give the same rotation, and
+    euler_zyx_from_quaternion inverts the log path like euler_from_rotation_ned_frd."""
+    rng = np.random.default_rng(12)
+    euler = np.column_stack([rng.uniform(-3, 3, 300), rng.uniform(-1.5, 1.5, 300),
+                             rng.uniform(-3, 3, 300)])
+    q_ned_frd = frames.quaternion_from_euler_zyx(*euler.T)
+    q_log = frames.quaternion_enu_flu_from_ned_frd(q_ned_frd)
+    q_model = frames.quaternion_enu_flu_from_euler(*euler.T)
+    np.testing.assert_allclose(frames.rotation_matrix_from_quaternion(q_log),
+                               frames.rotation_matrix_from_quaternion(q_model), atol=1e-12)
+    np.testing.assert_allclose(np.column_stack(frames.euler_zyx_from_quaternion(q_ned_frd)),
+                               frames.euler_from_rotation_ned_frd(
+                                   frames.rotation_ned_frd_from_euler(*euler.T)), atol=1e-9)
+    np.testing.assert_allclose(np.column_stack(frames.euler_zyx_from_quaternion(q_ned_frd)),
+                               euler, atol=1e-9)
+
+
+def test_quaternion_rotation_equals_rotation_matrix():
+    rng = np.random.default_rng(13)
+    q = _random_unit_quaternions(rng, 100)
+    v = rng.normal(size=(100, 3))
+    np.testing.assert_allclose(frames.quaternion_rotate(q, v),
+                               np.einsum("nij,nj->ni", frames.rotation_matrix_from_quaternion(q), v),
+                               atol=1e-12)
+
+
+def test_scalar_specific_force_from_accel_equals_array_version():
+    """The live estimator's one-sample conversion = the scorer's array conversion (1e-12),
+    with the acceleration in FLU (the estimator's AccelStamped) and, for the array version,
+    in ENU as well."""
+    rng = np.random.default_rng(14)
+    q = _random_unit_quaternions(rng, 100)
+    a_flu = rng.normal(size=(100, 3)) * 3
+    ref = frames.specific_force_flu_from_accel(a_flu, np.zeros(100, bool), q)
+    for k in range(100):
+        np.testing.assert_allclose(frames.specific_force_flu_from_accel_scalar(a_flu[k], q[k]),
+                                   ref[k], atol=1e-12)
+    a_enu = frames.quaternion_rotate(q, a_flu)
+    np.testing.assert_allclose(frames.specific_force_flu_from_accel(a_enu, np.ones(100, bool), q),
+                               ref, atol=1e-12)
+    level = frames.specific_force_flu_from_accel_scalar([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+    np.testing.assert_allclose(level, [0.0, 0.0, 9.81])   # REP-145: +g up at rest

@@ -85,7 +85,7 @@ def test_bag_has_every_topic_with_monotonic_stamps(lockstep_run, bag_messages):
 
 
 def test_loop_closed_and_stable(lockstep_run, bag_messages):
-    from kinetosis_ros.nodes.common import stamp_to_ns
+    from kinetosis_ros.io.ros_messages import stamp_to_ns
 
     summary, _ = lockstep_run
     _, msgs = bag_messages
@@ -115,16 +115,17 @@ def test_estimator_fmss_equals_offline_core_on_recorded_imu(lockstep_run, bag_me
 
 
 def test_lockstep_fmss_within_1pct_of_core_study(lockstep_run):
+    from kinetosis_ros.contract import PRESET_NAMES
     from kinetosis_ros.flight import study
-    from kinetosis_ros.flight.design import PRESETS, design_preset
+    from kinetosis_ros.flight.design import design_preset
     from kinetosis_ros.flight.turbulence import ceti_table
 
     summary, _ = lockstep_run
-    designs = [design_preset(p) for p in PRESETS]
+    designs = [design_preset(p) for p in PRESET_NAMES]
     core = study.simulate_fmss(designs, ceti_table(designs[0].plant, "medium"),
                                duration_s=DURATION_S, seeds=(SEED,), dt_s=1.0 / RATE_HZ,
                                linear=True)
-    i = PRESETS.index(PRESET)
+    i = PRESET_NAMES.index(PRESET)
     assert summary["fmss_final"]["nonlinear"] == pytest.approx(float(core.fmss_final[i][0]),
                                                                rel=0.01)
     assert summary["fmss_final"]["linear"] == pytest.approx(

@@ -5,7 +5,6 @@ process (``python -m kinetosis_ros.nodes.recorder``).  Expected values are what 
 published: message count and the exact header stamps.
 """
 import signal
-import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -24,7 +23,8 @@ def _publish_imu(context, topic, n, subscribers=1):
     from rclpy.node import Node
     from sensor_msgs.msg import Imu
 
-    from kinetosis_ros.nodes.common import ns_to_stamp, reliable_qos
+    from kinetosis_ros.io.ros_messages import build_time, rclpy_types
+    from kinetosis_ros.nodes.qos import reliable_qos
 
     node = Node("test_publisher", context=context)
     pub = node.create_publisher(Imu, topic, reliable_qos(1000))
@@ -32,7 +32,7 @@ def _publish_imu(context, topic, n, subscribers=1):
         "recorder never subscribed"
     for k in range(n):
         msg = Imu()
-        msg.header.stamp = ns_to_stamp(T0_NS + k * DT_NS)
+        msg.header.stamp = build_time(rclpy_types(), T0_NS + k * DT_NS)
         msg.header.frame_id = "base_link"
         msg.linear_acceleration.z = 9.81 + k
         pub.publish(msg)
@@ -61,11 +61,11 @@ def test_recorder_discovers_topic_and_closes_bag_with_every_message(
     rec = _recorder(ros_processes, bag)
     node = _publish_imu(rclpy_context, "/imu", N_MESSAGES)
     # Wait until the data is on disk, so the stop below tests closing, not delivery speed.
-    from kinetosis_ros.nodes.recorder import _scan_mcap_records
+    from kinetosis_ros.io.bags import scan_mcap
 
     def on_disk():
         mcap = bag / "bag.mcap"
-        return mcap.exists() and len(_scan_mcap_records(mcap)[2]) >= N_MESSAGES
+        return mcap.exists() and len(scan_mcap(mcap)[1]) >= N_MESSAGES
 
     spin_until(node, on_disk, 30.0)
     rec.signal(stop_signal)
@@ -92,13 +92,14 @@ def test_sigkilled_recorder_leaves_mcap_that_repair_makes_readable(
     from mcap.exceptions import EndOfFile
     from mcap.reader import NonSeekingReader
 
-    from kinetosis_ros.nodes.recorder import _scan_mcap_records, bag_is_readable
+    from kinetosis_ros.io.bags import scan_mcap
+    from kinetosis_ros.io.recording import bag_is_readable
 
     bag = tmp_path / "bag"
     rec = _recorder(ros_processes, bag, "-p", "topics:=['/imu']")
     node = _publish_imu(rclpy_context, "/imu", N_MESSAGES)
     mcap = bag / "bag.mcap"
-    spin_until(node, lambda: mcap.exists() and len(_scan_mcap_records(mcap)[2]) >= N_MESSAGES,
+    spin_until(node, lambda: mcap.exists() and len(scan_mcap(mcap)[1]) >= N_MESSAGES,
                30.0)
     rec.signal(signal.SIGKILL)
     rec.wait(timeout=30)
@@ -119,36 +120,3 @@ def test_sigkilled_recorder_leaves_mcap_that_repair_makes_readable(
     rows = _read_bag(bag)
     assert [t for _, t, _ in rows] == [T0_NS + k * DT_NS for k in range(N_MESSAGES)]
     assert (bag / "bag.mcap.orig").exists()
-
-
-def test_repair_truncated_mid_chunk_keeps_complete_chunks(tmp_path):
-    """A file cut inside its last chunk keeps every earlier chunk (counted while writing)."""
-    from kinetosis_ros.nodes.recorder import BagWriter, repair_bag
-
-    bag = tmp_path / "bag"
-    writer = BagWriter(bag, chunk_bytes=2048)
-    writer.add_topic("/fmss", "std_msgs/msg/Float64")
-    payload = bytes([0, 1, 0, 0]) + struct.pack("<d", 1.5)  # CDR little-endian Float64
-    flushes = []  # (messages written, file size) after each chunk closed by the writer
-    for k in range(300):
-        writer.write("/fmss", T0_NS + k * DT_NS, payload)
-        if writer._writer.storage.chunk.bio.tell() == 0:
-            flushes.append((k + 1, writer._writer.storage.bio.tell()))
-    writer._writer.storage.bio.flush()
-    assert len(flushes) >= 3
-    # Simulate a kill while the last chunk was being written: cut the file inside it.
-    with open(writer.mcap_path, "r+b") as f:
-        f.truncate(flushes[-2][1] + 50)
-    result = repair_bag(bag)
-    assert result["repaired"] and result["truncated"]
-    assert result["messages"] == flushes[-2][0]
-    assert len(_read_bag(bag)) == flushes[-2][0]
-
-
-def test_repair_of_empty_directory_is_input_error(tmp_path):
-    from kinetosis_ros.errors import InputError
-    from kinetosis_ros.nodes.recorder import repair_bag
-
-    with pytest.raises(InputError, match="no .mcap"):
-        repair_bag(tmp_path)
-

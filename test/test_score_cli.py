@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kinetosis_ros import contract
 from kinetosis_ros.cli.main import main
 from kinetosis_ros.io import ros_messages as rm
 from kinetosis_ros.io.synthetic import SineMotion, write_imu_bag
@@ -71,7 +72,7 @@ def test_msdv_equals_core_iso2631_on_vertical_acceleration(clean_score):
 
     t = np.arange(int(DURATION * RATE) + 1) / RATE
     s, _, _ = MOTION.imu(t)
-    expected = msdv_z(s[:, 2] - rm.GRAVITY, 1.0 / RATE)
+    expected = msdv_z(s[:, 2] - contract.STANDARD_GRAVITY_MPS2, 1.0 / RATE)
     assert clean_score["msdv_z"] == pytest.approx(expected.msdv_z, rel=1e-9)
     assert clean_score["vi_pct"] == pytest.approx(expected.msdv_z / 3.0, rel=1e-9)
 
@@ -112,7 +113,7 @@ def test_jittered_stamps_are_resampled_to_the_median_rate(tmp_path, clean_score)
 
     rng = np.random.default_rng(3)
     n = int(DURATION * RATE) + 1
-    base = 1_700_000_000 * rm.NS_PER_S
+    base = 1_700_000_000 * contract.NS_PER_S
     jitter = rng.uniform(-0.2, 0.2, n) * 1e9 / RATE
     jitter[0] = jitter[-1] = 0.0
     stamps = base + np.rint(np.arange(n) * 1e9 / RATE + jitter).astype(np.int64)
@@ -131,7 +132,7 @@ def test_gaps_are_counted_and_bridged(tmp_path, clean_score):
     n = int(DURATION * RATE) + 1
     keep = np.ones(n, bool)
     keep[1000:1005] = keep[2000:2005] = False
-    stamps = 1_700_000_000 * rm.NS_PER_S + np.rint(np.arange(n) * 1e9 / RATE).astype(np.int64)
+    stamps = 1_700_000_000 * contract.NS_PER_S + np.rint(np.arange(n) * 1e9 / RATE).astype(np.int64)
     write_imu_bag(tmp_path / "gaps", 0, stamps_ns=stamps[keep], motion=MOTION)
     q = score_bag(tmp_path / "gaps").summary
     assert (q["quality"]["gaps"], q["quality"]["dropped_samples"]) == (2, 10)
@@ -154,17 +155,17 @@ def test_odometry_plus_accel_source_matches_imu(tmp_path, clean_score):
     x, xdot = MOTION.states(t)
     a_flu = head_from_body(xdot[:, 0:3] + np.cross(x[:, 3:6], x[:, 0:3]))
     q = quaternion_enu_flu_from_euler(x[:, 6], x[:, 7], x[:, 8])
-    stamps = 1_700_000_000 * rm.NS_PER_S + np.rint(t * 1e9).astype(np.int64)
+    stamps = 1_700_000_000 * contract.NS_PER_S + np.rint(t * 1e9).astype(np.int64)
     with Writer(tmp_path / "odom", version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        c_odom = w.add_connection("/odom", rm.ODOMETRY, typestore=ts)
-        c_acc = w.add_connection("/accel", rm.ACCEL_STAMPED, typestore=ts)
+        c_odom = w.add_connection("/odom", contract.ODOMETRY, typestore=ts)
+        c_acc = w.add_connection("/accel", contract.ACCEL_STAMPED, typestore=ts)
         for i in range(n):
             st = int(stamps[i])
             w.write(c_odom, st, ts.serialize_cdr(rm.build_odometry(
                 types, st, [0, 0, 0], q[i], head_from_body(x[i, 0:3]), head_from_body(x[i, 3:6])),
-                rm.ODOMETRY))
+                contract.ODOMETRY))
             w.write(c_acc, st, ts.serialize_cdr(rm.build_accel_stamped(
-                types, st, "base_link", a_flu[i]), rm.ACCEL_STAMPED))
+                types, st, "base_link", a_flu[i]), contract.ACCEL_STAMPED))
     got = score_bag(tmp_path / "odom").summary
     assert got["source"] == "odometry" and got["topic"] == "/odom + /accel"
     for model in ("nonlinear", "linear"):
@@ -183,7 +184,7 @@ def test_out_csv_parquet_and_bag_hold_the_scored_series(tmp_path, capsys, clean_
     table = np.genfromtxt(tmp_path / "r.csv", delimiter=",", names=True)
     assert table.size == n
     first_stamp = int(open(tmp_path / "r.csv").readlines()[1].split(",")[0])
-    assert first_stamp == 1_700_000_000 * rm.NS_PER_S  # exact epoch ns (no float rounding)
+    assert first_stamp == 1_700_000_000 * contract.NS_PER_S  # exact epoch ns (no float rounding)
     assert table["fmss_nonlinear"][-1] == pytest.approx(doc["fmss_final"]["nonlinear"], rel=1e-6)
 
     pq = pytest.importorskip("pyarrow.parquet")
@@ -196,15 +197,15 @@ def test_out_csv_parquet_and_bag_hold_the_scored_series(tmp_path, capsys, clean_
     from kinetosis_ros.io.bags import open_bag
 
     with open_bag(tmp_path / "result_bag") as bag:
-        assert bag.topics["/kinetosis/fmss/nonlinear"].msgtype == rm.VECTOR3_STAMPED
+        assert bag.topics["/kinetosis/fmss/nonlinear"].msgtype == contract.VECTOR3_STAMPED
         assert bag.topics["/kinetosis/conflict/linear"].count == n
         stamps, last = [], None
         for _, t_ns, raw in bag.raw_messages(["/kinetosis/fmss/nonlinear"]):
-            msg = bag.deserialize(raw, rm.VECTOR3_STAMPED)
+            msg = bag.deserialize(raw, contract.VECTOR3_STAMPED)
             stamps.append(rm.stamp_to_ns(msg.header.stamp))
             last = msg.vector.x
     with open_bag(clean_bag) as bag:
-        in_stamps = [rm.stamp_to_ns(bag.deserialize(r, rm.IMU).header.stamp)
+        in_stamps = [rm.stamp_to_ns(bag.deserialize(r, contract.IMU).header.stamp)
                      for _, _, r in bag.raw_messages(["/imu"])]
     assert stamps == in_stamps
     assert last == pytest.approx(doc["fmss_final"]["nonlinear"], rel=1e-12)
@@ -224,16 +225,16 @@ def _two_imu_topics(path):
     ts = rm.default_typestore()
     types = rm.typestore_types(ts)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        conns = {t: w.add_connection(t, rm.IMU, typestore=ts) for t in ("/imu_a", "/imu_b")}
-        conns["/status"] = w.add_connection("/status", rm.VECTOR3_STAMPED, typestore=ts)
+        conns = {t: w.add_connection(t, contract.IMU, typestore=ts) for t in ("/imu_a", "/imu_b")}
+        conns["/status"] = w.add_connection("/status", contract.VECTOR3_STAMPED, typestore=ts)
         s, omega, q = MOTION.imu(np.arange(200) / RATE)
         for i in range(200):
             st = 10**9 + int(i * 1e9 / RATE)
             for topic in ("/imu_a", "/imu_b"):
                 w.write(conns[topic], st, ts.serialize_cdr(
-                    rm.build_imu(types, st, "base_link", q[i], omega[i], s[i]), rm.IMU))
+                    rm.build_imu(types, st, "base_link", q[i], omega[i], s[i]), contract.IMU))
             w.write(conns["/status"], st, ts.serialize_cdr(
-                rm.build_vector3_stamped(types, st, "base_link", [0, 0, 0]), rm.VECTOR3_STAMPED))
+                rm.build_vector3_stamped(types, st, "base_link", [0, 0, 0]), contract.VECTOR3_STAMPED))
 
 
 def test_topic_detection_lists_candidates_and_obeys_imu_topic(tmp_path, capsys):
@@ -255,7 +256,7 @@ def test_topic_detection_lists_candidates_and_obeys_imu_topic(tmp_path, capsys):
 # bad input: clear message, nonzero exit, nothing written
 # ---------------------------------------------------------------------------------------------
 def _stamps(n, rate=RATE):
-    return 1_700_000_000 * rm.NS_PER_S + np.rint(np.arange(n) * 1e9 / rate).astype(np.int64)
+    return 1_700_000_000 * contract.NS_PER_S + np.rint(np.arange(n) * 1e9 / rate).astype(np.int64)
 
 
 def _nan_at(index):

@@ -10,6 +10,7 @@ import pytest
 
 from ros_fixtures import rclpy_context, ros_domain, ros_env, ros_processes  # noqa: F401
 
+from kinetosis_ros import contract
 from kinetosis_ros.cli.monitor import MonitorState, render_to_text
 
 
@@ -34,7 +35,7 @@ def test_monitor_once_over_dds(ros_processes, rclpy_context):
     from rclpy.node import Node
 
     from kinetosis_ros.io import ros_messages as rm
-    from kinetosis_ros.nodes.common import reliable_qos
+    from kinetosis_ros.nodes.qos import reliable_qos
 
     monitor = ros_processes.start([sys.executable, "-m", "kinetosis_ros.cli.main", "monitor",
                                    "--once", "--duration", "60", "--width", "160"], name="monitor")
@@ -52,7 +53,7 @@ def test_monitor_once_over_dds(ros_processes, rclpy_context):
     k = 0
     deadline = time.monotonic() + 60
     while monitor.poll() is None and time.monotonic() < deadline:
-        stamp = 7 * rm.NS_PER_S + k * 10_000_000
+        stamp = 7 * contract.NS_PER_S + k * 10_000_000
         for m, v in values.items():
             pubs[f"f{m}"].publish(rm.build_vector3_stamped(types, stamp, "base_link", v))
             pubs[f"c{m}"].publish(rm.build_vector3_stamped(types, stamp, "base_link",

@@ -9,8 +9,8 @@ from ros_fixtures import rclpy_context, ros_domain, ros_env, ros_processes, spin
 
 from kinetosis_ros.cli.main import main as kinetosis
 from kinetosis_ros.io.bags import open_bag
+from kinetosis_ros.io.bags import playback_schedule
 from kinetosis_ros.io.synthetic import SineMotion, write_imu_bag
-from kinetosis_ros.nodes.bag_player import playback_schedule
 
 pytest.importorskip("rclpy")
 
@@ -42,7 +42,9 @@ def test_replay_into_estimator_equals_offline_score(flight_bag, ros_processes, r
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu
 
-    from kinetosis_ros.nodes.common import node_command, reliable_qos, stamp_to_ns
+    from kinetosis_ros.io.ros_messages import stamp_to_ns
+    from kinetosis_ros.nodes.qos import reliable_qos
+    from kinetosis_ros.processes import node_command
 
     assert kinetosis(["score", str(flight_bag), "--json"]) == 0
     offline = json.loads(capsys.readouterr().out)

@@ -13,6 +13,7 @@ import pytest
 
 from ros_fixtures import isolated_ros_env, ros_domain  # noqa: F401
 
+from kinetosis_ros import contract
 from kinetosis_ros.cli.main import main as kinetosis
 from kinetosis_ros.io import ros_messages as rm
 from kinetosis_ros.io.bags import open_bag
@@ -42,7 +43,7 @@ def _live_fmss(bag):
     with open_bag(bag) as b:
         for m in ("nonlinear", "linear"):
             series = [(rm.stamp_to_ns(msg.header.stamp), msg.vector.x) for msg in
-                      (b.deserialize(r, rm.VECTOR3_STAMPED)
+                      (b.deserialize(r, contract.VECTOR3_STAMPED)
                        for _, _, r in b.raw_messages([f"/kinetosis/fmss/{m}"]))]
             out[m] = np.array(series)
     return out

@@ -8,12 +8,12 @@ import math
 import numpy as np
 
 from kinetosis_ros.cli.common import emit_json, matplotlib_pyplot, progress
+from kinetosis_ros.contract import AXES, PRESET_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight.acah import ADS33_LIMITS, UnmodelledDynamics, sensitivity_db
-from kinetosis_ros.flight.decoupling import AXES, invariant_zeros
-from kinetosis_ros.flight.design import (
-    CONTROLLER_KIND, PAPER_FMSS_FINAL, PAPER_REDUCTION_PCT, PRESETS,
-    design_acah, design_preset, preset_targets)
+from kinetosis_ros.flight.decoupling import invariant_zeros
+from kinetosis_ros.flight.design import (CONTROLLER_KIND, PAPER_FMSS_FINAL, PAPER_REDUCTION_PCT,
+                                         design_acah, design_preset, preset_targets)
 from kinetosis_ros.flight.plant import westland_lynx_hover
 from kinetosis_ros.flight.study import DEFAULT_DT_S, closed_loop, simulate_fmss, summarize
 from kinetosis_ros.flight.sweep import DEFAULT_SWEEP_DRBS, TURNING_FRACTION, drb_sweep
@@ -29,7 +29,7 @@ def register(subparsers):
         description="Decouple the Lynx hover model (Falb-Wolovich), solve the PI/PID gains of each "
                     "channel for the preset's DRB at phase margin 60 deg, and evaluate DRB, DRP, "
                     "PM, GM, crossover and the ADS-33 hover limits per loop.")
-    p.add_argument("--preset", choices=PRESETS, default="ads33", help="paper preset (default ads33)")
+    p.add_argument("--preset", choices=PRESET_NAMES, default="ads33", help="paper preset (default ads33)")
     p.add_argument("--roll-drb", type=float, help="override the roll DRB target, rad/s")
     p.add_argument("--pitch-drb", type=float, help="override the pitch DRB target, rad/s")
     p.add_argument("--controller", choices=("PI", "PID"),
@@ -256,7 +256,7 @@ def plot_sensitivity(path, designs, axes=("pitch", "roll")):
 def run_presets(level="medium", scale=1.0, seeds=4, duration_s=1200.0, dt_s=DEFAULT_DT_S,
                 linear=False, desc=None, unmodelled=None, cabin=None):
     """Run the three presets under one CETI level; returns (designs, run, summary, reductions)."""
-    designs = [design_preset(name) for name in PRESETS]
+    designs = [design_preset(name) for name in PRESET_NAMES]
     ceti = ceti_table(designs[0].plant, level, scale)
     with progress(total=round(duration_s), desc=desc or f"study {level} x{scale:g}") as bar:
         run = simulate_fmss(designs, ceti, duration_s=duration_s, seeds=range(seeds), dt_s=dt_s,
@@ -265,7 +265,7 @@ def run_presets(level="medium", scale=1.0, seeds=4, duration_s=1200.0, dt_s=DEFA
     summary = summarize(run, designs)
     base = summary["ads33"]["fmss_final_mean"]
     reductions = {name: 100.0 * (1.0 - summary[name]["fmss_final_mean"] / base)
-                  for name in PRESETS if name != "ads33"}
+                  for name in PRESET_NAMES if name != "ads33"}
     return designs, run, summary, reductions, ceti
 
 
@@ -278,7 +278,7 @@ def cmd_study(args):
     designs, run, summary, reductions, ceti = run_presets(
         args.turbulence, args.scale, args.seeds, args.duration, args.dt, args.linear,
         unmodelled=unmodelled, cabin=cabin)
-    for name in PRESETS:
+    for name in PRESET_NAMES:
         summary[name]["paper_fmss_final"] = PAPER_FMSS_FINAL[name]
         summary[name]["controller"] = CONTROLLER_KIND[name]
     paired = {name: 100.0 * (1.0 - run.fmss_final[i] / run.fmss_final[0])
@@ -315,7 +315,7 @@ def cmd_study(args):
     print(f"20-min study, CETI {args.turbulence} x{args.scale:g}, seeds {list(run.seeds)}, "
           f"{run.runtime_s:.1f} s"
           + ("" if unmodelled is None else f"; with {unmodelled.to_dict()} (gains not re-tuned)"))
-    for name in PRESETS:
+    for name in PRESET_NAMES:
         s = summary[name]
         print(f"  {name:10} FMSS {s['fmss_final_mean']:.3f} +- {s['fmss_final_std']:.3f} "
               f"(paper {PAPER_FMSS_FINAL[name]})  rms phi {s['rms_phi_deg']:.2f} deg, "
@@ -379,7 +379,7 @@ def turbulence_sensitivity(seeds, duration_s, dt_s):
             "level": level, "scale": scale,
             "ceti_rms_pct": dict(zip(("collective", "lateral", "longitudinal", "pedal"),
                                      ceti.rms_pct.tolist())),
-            "fmss_final_mean": {n: summary[n]["fmss_final_mean"] for n in PRESETS},
+            "fmss_final_mean": {n: summary[n]["fmss_final_mean"] for n in PRESET_NAMES},
             "reduction_pct": reductions,
         })
     return rows

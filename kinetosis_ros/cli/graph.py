@@ -19,29 +19,23 @@ import tempfile
 import time
 from pathlib import Path
 
+from kinetosis_ros.contract import (MODEL_NAMES, PRESET_NAMES, TOPIC_ACCEL, TOPIC_CLOCK,
+                                    TOPIC_CONTROLS, TOPIC_DIAGNOSTICS, TOPIC_IMU, TOPIC_ODOM,
+                                    TURBULENCE_LEVELS, absolute, graph_topics, model_topic)
 from kinetosis_ros.errors import InputError
 
 NODE_MODULE = "kinetosis_ros.nodes.{}"
 
-GRAPH_TOPICS = {
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/odom": "nav_msgs/msg/Odometry",
-    "/imu": "sensor_msgs/msg/Imu",
-    "/accel": "geometry_msgs/msg/AccelStamped",
-    "/controls": "sensor_msgs/msg/JointState",
-    "/command": "sensor_msgs/msg/JointState",
-    "/kinetosis/conflict/nonlinear": "geometry_msgs/msg/Vector3Stamped",
-    "/kinetosis/conflict/linear": "geometry_msgs/msg/Vector3Stamped",
-    "/kinetosis/fmss/nonlinear": "geometry_msgs/msg/Vector3Stamped",
-    "/kinetosis/fmss/linear": "geometry_msgs/msg/Vector3Stamped",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
+GRAPH_TOPICS = graph_topics()
 """Topics of the graph and their types (docs/ros.md has the full table)."""
 
-MODELS = ("nonlinear", "linear")
 STABLE_ATTITUDE_DEG = 45.0
 """The loop counts as stable when |phi| and |theta| stay below this (a hover ACAH at medium
 turbulence stays within a few degrees)."""
+
+
+def _fmss_topic(model):
+    return absolute(model_topic("fmss", model))
 
 
 def register(subparsers):
@@ -51,10 +45,10 @@ def register(subparsers):
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--duration", type=float, required=True, metavar="S",
                    help="simulated duration, s")
-    p.add_argument("--preset", default="new", choices=("ads33", "new", "aggressive"),
+    p.add_argument("--preset", default="new", choices=PRESET_NAMES,
                    help="ACAH design (default new)")
     p.add_argument("--seed", type=int, default=1, help="turbulence seed (default 1)")
-    p.add_argument("--turbulence", default="medium", choices=("none", "light", "medium", "heavy"),
+    p.add_argument("--turbulence", default="medium", choices=TURBULENCE_LEVELS,
                    help="CETI turbulence level (default medium)")
     p.add_argument("--lockstep", action="store_true",
                    help="deterministic lock-step mode driven by /clock (as fast as possible); "
@@ -134,7 +128,7 @@ def node_params(args, name, bag):
 
 
 def _start(name, args, bag, log_dir, env):
-    from kinetosis_ros.nodes.common import ManagedProcess, node_command
+    from kinetosis_ros.processes import ManagedProcess, node_command
 
     extra = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
     argv = node_command(NODE_MODULE.format(name), node_params(args, name, bag), extra)
@@ -149,7 +143,8 @@ class _Watcher:
         from rclpy.context import Context
         from rclpy.node import Node
 
-        from kinetosis_ros.nodes.common import message_class, reliable_qos
+        from kinetosis_ros.io.ros_messages import message_class
+        from kinetosis_ros.nodes.qos import reliable_qos
 
         self.context = Context()
         rclpy.init(context=self.context)
@@ -157,22 +152,26 @@ class _Watcher:
         self.last_imu_ns = None
         self.n_imu = 0
         self.first_imu_wall = self.last_imu_wall = None
-        self.fmss = {m: (None, None) for m in MODELS}
+        self.fmss = {m: (None, None) for m in MODEL_NAMES}
         self.n_expected = int(n_expected)
         qos = reliable_qos(max(1000, self.n_expected + 100))  # never drop while lagging
-        self.node.create_subscription(message_class(GRAPH_TOPICS["/imu"]), "/imu",
+        imu = absolute(TOPIC_IMU)
+        self.node.create_subscription(message_class(GRAPH_TOPICS[imu]), imu,
                                       self.on_imu, qos, raw=True)
-        for m in MODELS:
+        for m in MODEL_NAMES:
             self.node.create_subscription(
-                message_class(GRAPH_TOPICS[f"/kinetosis/fmss/{m}"]), f"/kinetosis/fmss/{m}",
+                message_class(GRAPH_TOPICS[_fmss_topic(m)]), _fmss_topic(m),
                 lambda msg, m=m: self.on_fmss(m, msg), qos)
         from rclpy.executors import SingleThreadedExecutor
 
+        from kinetosis_ros.nodes.lifecycle import Lifecycle
+
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.lifecycle = Lifecycle(self.node, self.executor)
 
     def on_imu(self, data):
-        from kinetosis_ros.nodes.common import cdr_header_stamp_ns
+        from kinetosis_ros.io.cdr import cdr_header_stamp_ns
 
         self.last_imu_ns = cdr_header_stamp_ns(data)
         self.n_imu += 1
@@ -181,30 +180,31 @@ class _Watcher:
         self.last_imu_wall = now
 
     def on_fmss(self, model, msg):
-        from kinetosis_ros.nodes.common import stamp_to_ns
+        from kinetosis_ros.io.ros_messages import stamp_to_ns
 
         self.fmss[model] = (stamp_to_ns(msg.header.stamp), float(msg.vector.x))
 
     def spin_for(self, seconds):
         deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, deadline - time.monotonic())))
+        self.lifecycle.spin_until(lambda: time.monotonic() >= deadline,
+                                  timeout_s=min(0.05, seconds))
 
     def graph_ready(self, lockstep):
         n = self.node
-        subs = {"/odom": 2, "/imu": 3, "/accel": 1, "/controls": 1, "/diagnostics": 1,
-                **{f"/kinetosis/fmss/{m}": 2 for m in MODELS},
-                **{f"/kinetosis/conflict/{m}": 1 for m in MODELS}}
+        subs = {absolute(TOPIC_ODOM): 2, absolute(TOPIC_IMU): 3, absolute(TOPIC_ACCEL): 1,
+                absolute(TOPIC_CONTROLS): 1, TOPIC_DIAGNOSTICS: 1,
+                **{_fmss_topic(m): 2 for m in MODEL_NAMES},
+                **{absolute(model_topic("conflict", m)): 1 for m in MODEL_NAMES}}
         if lockstep:
-            subs["/clock"] = 3
-        pubs = ["/controls", "/diagnostics", *(f"/kinetosis/fmss/{m}" for m in MODELS)]
+            subs[TOPIC_CLOCK] = 3
+        pubs = [absolute(TOPIC_CONTROLS), TOPIC_DIAGNOSTICS, *map(_fmss_topic, MODEL_NAMES)]
         return (all(n.count_subscribers(t) >= c for t, c in subs.items())
                 and all(n.count_publishers(t) >= 1 for t in pubs))
 
     def estimator_caught_up(self):
         """Every IMU sample of the run seen, and both models answered the last one."""
         return (self.n_imu >= self.n_expected and self.last_imu_ns is not None
-                and all(self.fmss[m][0] == self.last_imu_ns for m in MODELS))
+                and all(self.fmss[m][0] == self.last_imu_ns for m in MODEL_NAMES))
 
     def close(self):
         self.executor.shutdown()
@@ -260,7 +260,7 @@ def run_graph(args, bag, log_dir):
         live["imu_seen"] = watcher.n_imu
         if watcher.n_imu > 1:  # wall time from the first to the last sample of the loop
             live["loop_wall_s"] = watcher.last_imu_wall - watcher.first_imu_wall
-        live["fmss_live"] = {m: watcher.fmss[m][1] for m in MODELS}
+        live["fmss_live"] = {m: watcher.fmss[m][1] for m in MODEL_NAMES}
         # Recorder first: it drains what DDS delivered, then closes the bag.
         live["exit_codes"] = {"recorder": procs["recorder"].stop(timeout=30.0)}
         for name in ("kinetosis_estimator", "acah_controller"):
@@ -293,7 +293,7 @@ def read_bag_summary(bag):
     with AnyReader([Path(bag)]) as reader:
         for c in reader.connections:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-        want = {"/odom", "/diagnostics", *(f"/kinetosis/fmss/{m}" for m in MODELS)}
+        want = {absolute(TOPIC_ODOM), TOPIC_DIAGNOSTICS, *map(_fmss_topic, MODEL_NAMES)}
         for conn, t, raw in reader.messages():
             if t < last.get(conn.topic, -1):
                 monotonic = False
@@ -301,10 +301,10 @@ def read_bag_summary(bag):
             if conn.topic not in want:
                 continue
             msg = reader.deserialize(raw, conn.msgtype)
-            if conn.topic == "/odom":
+            if conn.topic == absolute(TOPIC_ODOM):
                 o = msg.pose.pose.orientation
                 attitude.append((o.x, o.y, o.z, o.w))
-            elif conn.topic == "/diagnostics":
+            elif conn.topic == TOPIC_DIAGNOSTICS:
                 for s in msg.status:
                     diagnostics[s.name] = {"level": int(s.level), "message": s.message,
                                            "values": {kv.key: kv.value for kv in s.values}}
@@ -329,7 +329,7 @@ def summarise(args, bag, live):
     stable = max(info["attitude_max_deg"]["phi"], info["attitude_max_deg"]["theta"]) \
         < STABLE_ATTITUDE_DEG
     ok = (live["plant_exit"] == 0 and live["caught_up"] and stable
-          and all(m in info["fmss_final"] for m in MODELS))
+          and all(m in info["fmss_final"] for m in MODEL_NAMES))
     sim_s = (n_expected - 1) / args.rate
     return {
         "ok": bool(ok),

@@ -1,6 +1,6 @@
 """``kinetosis monitor``: live terminal dashboard of the running graph (rich).
 
-Subscribes the ``kinetosis_estimator`` outputs (topic names from kinetosis_ros.nodes.common,
+Subscribes the ``kinetosis_estimator`` outputs (topic names from kinetosis_ros.contract,
 documented in docs/ros.md):
 
 * ``kinetosis/fmss/<model>`` (Vector3Stamped: x FMSS, y |dv|, z Hill drive),
@@ -92,7 +92,7 @@ class MonitorState:
 
     def missing_topics(self):
         """The output topics that have not reported yet (for an honest 'nothing came' message)."""
-        from kinetosis_ros.nodes.common import TOPIC_CONFLICT, TOPIC_FMSS
+        from kinetosis_ros.contract import TOPIC_CONFLICT, TOPIC_FMSS
 
         return [topic for m in self.models
                 for topic, seen in ((TOPIC_FMSS[m], self.fmss[m]), (TOPIC_CONFLICT[m], self.conflict[m]))
@@ -155,9 +155,9 @@ def make_node(state, context, namespace=""):
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.node import Node
 
+    from kinetosis_ros.contract import TOPIC_CONFLICT, TOPIC_DIAGNOSTICS, TOPIC_FMSS
     from kinetosis_ros.io.ros_messages import diagnostic_array_to_dicts, stamp_to_ns
-    from kinetosis_ros.nodes.common import (TOPIC_CONFLICT, TOPIC_DIAGNOSTICS, TOPIC_FMSS,
-                                            reliable_qos)
+    from kinetosis_ros.nodes.qos import reliable_qos
 
     node = Node("kinetosis_monitor", namespace=namespace or None, context=context)
     for m in state.models:

@@ -81,8 +81,9 @@ def build_report(outdir, settings):
     """Run everything and write the figures; returns the JSON-ready document."""
     from kinetosis_ros.cli import afcs
     from kinetosis_ros.cli.models import plot_bode, plot_pitch_sweep, sweep_grid
-    from kinetosis_ros.flight.design import (
-        PAPER_DRB_RAD_S, PAPER_FMSS_FINAL, PAPER_REDUCTION_PCT, PRESETS, design_preset)
+    from kinetosis_ros.contract import PRESET_NAMES
+    from kinetosis_ros.flight.design import (PAPER_DRB_RAD_S, PAPER_FMSS_FINAL,
+                                             PAPER_REDUCTION_PCT, design_preset)
     from kinetosis_ros.flight.plant import westland_lynx_hover
     from kinetosis_ros.flight.sweep import drb_sweep, fixed_designs_of_other_axis
     from kinetosis_ros.flight.turbulence import ceti_table
@@ -111,7 +112,7 @@ def build_report(outdir, settings):
     plot_bode(fig("fig04_10_conflict_bode.png"))
     doc["new_drbs_rad_s"] = new_drbs_rad_s()
 
-    designs = [design_preset(name) for name in PRESETS]
+    designs = [design_preset(name) for name in PRESET_NAMES]
     doc["designs"] = {d.name: {axis: {k: m[k] for k in ("drb_rad_s", "drp_db", "pm_deg", "gm_db",
                                                          "crossover_rad_s", "delay_margin_s",
                                                          "kp", "ki", "kd", "controller")}
@@ -142,7 +143,7 @@ def build_report(outdir, settings):
                                                       desc=f"report: {level} x{scale:g}")
         rows.append({"level": level, "scale": scale,
                      "lateral_rms_pct": float(s_ceti.rms_pct[1]),
-                     "fmss_final_mean": {n: s_sum[n]["fmss_final_mean"] for n in PRESETS},
+                     "fmss_final_mean": {n: s_sum[n]["fmss_final_mean"] for n in PRESET_NAMES},
                      "reduction_pct": s_red})
     doc["sensitivity"] = rows
     plot_turbulence_sensitivity(fig("turbulence_sensitivity.png"), rows)

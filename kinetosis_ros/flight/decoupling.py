@@ -46,8 +46,7 @@ from kinetosis_ros.flight.plant import STATE_NAMES
 OUTPUT_NAMES = ("w", "phi", "theta", "psi")
 """Decoupled outputs, in the order of the decoupled inputs (paper: r = [w, phi, theta, psi]_cmd)."""
 CHANNEL_OF_AXIS = {"heave": "w", "roll": "phi", "pitch": "theta", "yaw": "psi"}
-AXES = ("heave", "roll", "pitch", "yaw")
-"""Control loops in output order."""
+"""Output of each control loop (contract.AXES: the loops in output order)."""
 
 ATTITUDE_POLE_RAD_S = 0.1
 """Slow pole of the attitude channels, rad/s (module docstring)."""

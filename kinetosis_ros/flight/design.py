@@ -18,9 +18,10 @@ conflict at all).  All loops: phase margin 60 deg (paper).
 """
 from dataclasses import dataclass, field
 
+from kinetosis_ros.contract import AXES, PRESET_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight import acah
-from kinetosis_ros.flight.decoupling import AXES, CHANNEL_OF_AXIS, falb_wolovich
+from kinetosis_ros.flight.decoupling import CHANNEL_OF_AXIS, falb_wolovich
 from kinetosis_ros.flight.plant import westland_lynx_hover
 
 PAPER_DRB_RAD_S = {
@@ -37,7 +38,6 @@ PAPER_REDUCTION_PCT = {"new": 28.0, "aggressive": 75.0}
 HEAVE_YAW_DRB_RAD_S = {"heave": 0.5, "yaw": 0.7}
 """Heave and yaw DRB targets of every preset (module docstring)."""
 CONTROLLER_KIND = {"ads33": "PI", "new": "PI", "aggressive": "PID"}
-PRESETS = tuple(PAPER_DRB_RAD_S)
 
 
 def new_drb_targets():
@@ -56,7 +56,7 @@ def new_drb_targets():
 def preset_targets(name):
     """DRB targets (rad/s) of all four axes for a preset, and where roll/pitch come from."""
     if name not in PAPER_DRB_RAD_S:
-        raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+        raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESET_NAMES)}")
     if name == "new":
         attitude, source = new_drb_targets()
     else:

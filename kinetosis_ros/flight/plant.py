@@ -44,15 +44,15 @@ from importlib import resources
 
 import numpy as np
 
+from kinetosis_ros.contract import CONTROL_NAMES
 from kinetosis_ros.errors import InputError
 
 FT_TO_M = 0.3048
 """International foot, m."""
 
 STATE_NAMES = ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi")
-"""State order (SPEC §1): body FRD velocities m/s, rates rad/s, Euler angles rad."""
-CONTROL_NAMES = ("collective", "lateral", "longitudinal", "pedal")
-"""Control order (paper: u = [d theta, d alpha, d beta, d delta])."""
+"""State order (SPEC §1): body FRD velocities m/s, rates rad/s, Euler angles rad.  Controls:
+contract.CONTROL_NAMES (paper: u = [d theta, d alpha, d beta, d delta])."""
 
 SOURCE_FILE = "westland_lynx_hover.json"
 _SOURCE_STATES = ("theta", "phi", "p", "q", "xi", "v_x", "v_y", "v_z")

@@ -37,8 +37,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from kinetosis_ros.contract import AXES
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.flight.decoupling import AXES, CHANNEL_OF_AXIS
+from kinetosis_ros.flight.decoupling import CHANNEL_OF_AXIS
 from kinetosis_ros.flight.plant import STATE_NAMES
 
 DEFAULT_DT_S = 0.05
@@ -207,7 +208,7 @@ def gust_discretization(A_g, G_g, dt_s):
     """Exact discretisation of the CETI gust filters alone, ``g' = A_g g + G_g n``: their
     transition ``Phi_g`` and the root ``S_t`` of their noise covariance.  The filters do not
     see the loop, so this is the gust block of every design's discretisation and of the ROS
-    plant's (``nodes.common.StudyTurbulence``), bit for bit."""
+    plant's (``flight.sampled.StudyTurbulence``), bit for bit."""
     Phi_g, Q_g = van_loan(A_g, G_g, dt_s)
     return Phi_g, np.linalg.cholesky(Q_g)
 
@@ -479,7 +480,7 @@ GUST_STREAM, LOOP_STREAM = 0, 1
 
 def gust_generator(seed):
     """The CETI gust stream of a seed: shared by every design (the paired comparison) and by
-    the ROS plant_sim (``nodes.common.StudyTurbulence``)."""
+    the ROS plant_sim (``flight.sampled.StudyTurbulence``)."""
     return np.random.default_rng([int(seed), GUST_STREAM])
 
 

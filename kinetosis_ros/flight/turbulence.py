@@ -48,8 +48,9 @@ import numpy as np
 import scipy.integrate
 import scipy.signal
 
+from kinetosis_ros.contract import CONTROL_NAMES
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.flight.plant import CONTROL_NAMES, FT_TO_M, STATE_NAMES
+from kinetosis_ros.flight.plant import FT_TO_M, STATE_NAMES
 
 KT_TO_MPS = 0.514444
 HOVER_HEIGHT_FT = 100.0

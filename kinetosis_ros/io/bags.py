@@ -18,6 +18,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kinetosis_ros.contract import NS_PER_S
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.ros_messages import default_typestore
 
@@ -90,6 +91,60 @@ class _AnyReaderBackend:
             raise InputError(f"cannot deserialise a {msgtype} message: {exc}") from None
 
 
+@dataclass
+class McapRecords:
+    """The complete records of MCAP files read as a stream, up to the first damaged one.
+
+    Works without the summary section (a killed writer never wrote it) and stops cleanly at a
+    truncated or corrupt record, noting it: the reader's fallback and the recorder's repair
+    both read damaged files this way.
+
+    Attributes
+    ----------
+    schemas : dict id -> ``mcap.records.Schema``
+    channels : dict id -> ``mcap.records.Channel``
+    truncated : True once a damaged record ended the stream
+    error : what was wrong with it (``Type: message``)
+    """
+
+    schemas: dict = field(default_factory=dict)
+    channels: dict = field(default_factory=dict)
+    truncated: bool = False
+    error: str | None = None
+
+    def messages(self, path):
+        """Yield ``(channel_id, log_time_ns, data)`` of the file's messages in file order,
+        collecting its schemas and channels on the way."""
+        from mcap.exceptions import McapError
+        from mcap.records import Channel, Message, Schema
+        from mcap.stream_reader import StreamReader
+
+        with open(path, "rb") as stream:
+            try:
+                for record in StreamReader(stream, skip_magic=False, emit_chunks=False).records:
+                    if isinstance(record, Schema):
+                        self.schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        self.channels[record.id] = record
+                    elif isinstance(record, Message):
+                        yield record.channel_id, int(record.log_time), record.data
+            except (McapError, EOFError, ValueError, OSError) as exc:
+                self.truncated = True
+                self.error = f"{type(exc).__name__}: {exc}".rstrip(": ")
+
+    def topics_and_types(self):
+        """channel id -> (topic, message type name; ``?`` without a schema)."""
+        return {cid: (c.topic, self.schemas[c.schema_id].name if c.schema_id in self.schemas
+                      else "?") for cid, c in self.channels.items()}
+
+
+def scan_mcap(path):
+    """Every complete record of one (possibly damaged) MCAP file: ``(McapRecords, messages)``
+    with messages a list of ``(channel_id, log_time_ns, data)``."""
+    records = McapRecords()
+    return records, list(records.messages(path))
+
+
 class _McapStreamBackend:
     """Sequential MCAP reading that survives a missing summary or a truncated tail."""
 
@@ -109,28 +164,17 @@ class _McapStreamBackend:
         return by_topic
 
     def _records(self, topics):
-        from mcap.exceptions import McapError
-        from mcap.records import Channel, Message, Schema
-        from mcap.stream_reader import StreamReader
-
-        schemas = {}
+        records = McapRecords()
         for path in self.files:
-            with open(path, "rb") as stream:
-                try:
-                    for record in StreamReader(stream, skip_magic=False).records:
-                        if isinstance(record, Schema):
-                            schemas[record.id] = record.name
-                        elif isinstance(record, Channel):
-                            self.channels[record.id] = (record.topic,
-                                                        schemas.get(record.schema_id, "?"))
-                        elif isinstance(record, Message):
-                            topic = self.channels.get(record.channel_id, ("?",))[0]
-                            if topics is None or topic in topics:
-                                yield topic, int(record.log_time), record.data
-                except (McapError, EOFError, ValueError, OSError) as exc:
-                    self.truncated = True
-                    self.error = f"{type(exc).__name__}: {exc}".rstrip(": ")
-                    return  # everything after a damaged record is unreadable
+            for channel_id, log_time, data in records.messages(path):
+                channel = records.channels.get(channel_id)
+                topic = "?" if channel is None else channel.topic
+                if topics is None or topic in topics:
+                    yield topic, log_time, data
+            self.channels = records.topics_and_types()
+            if records.truncated:
+                self.truncated, self.error = True, records.error
+                return  # everything after a damaged record is unreadable
 
     def raw_messages(self, topics):
         yield from self._records(set(topics))
@@ -203,6 +247,28 @@ def open_bag(path, typestore=None):
         notes.append(f"MCAP file is truncated or damaged ({backend.error}): only the "
                      f"{sum(t.count for t in topics.values())} messages before the damage were read")
     yield BagReader(path, topics, True, truncated=backend.truncated, notes=notes, _backend=backend)
+
+
+def playback_schedule(bag, topics, rate=1.0, start_offset_s=0.0):
+    """Yield ``(due_s, topic, msgtype, cdr_bytes, log_ns)`` in bag order (ROS-free).
+
+    ``due_s`` is the wall-clock offset from the start of playback at which the message is due.
+    """
+    if not rate > 0:
+        raise InputError(f"rate must be positive, got {rate}")
+    start_offset_ns = int(round(start_offset_s * NS_PER_S))
+    first_ns = None
+    convert = not bag.is_cdr
+    store = default_typestore() if convert else None
+    for topic, log_ns, raw in bag.raw_messages(topics):
+        if first_ns is None:
+            first_ns = log_ns
+        rel = log_ns - first_ns - start_offset_ns
+        if rel < 0:
+            continue
+        msgtype = bag.topics[topic].msgtype
+        data = bytes(store.ros1_to_cdr(raw, msgtype)) if convert else bytes(raw)
+        yield rel / NS_PER_S / rate, topic, msgtype, data, log_ns
 
 
 def find_bags(directory):

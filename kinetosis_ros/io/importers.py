@@ -1,7 +1,7 @@
 """Flight-log importers: PX4 ULog (``pyulog``) and ArduPilot DataFlash (``pymavlink``) ->
 rosbag2 MCAP with ``sensor_msgs/Imu`` in ROS frames, ready for ``kinetosis score``.
 
-Frames (see :mod:`kinetosis_ros.io.frames`)
+Frames (see :mod:`kinetosis_ros.models.frames`)
 -------------------------------------------
 Both autopilots log body vectors in FRD and attitudes as FRD relative to NED. The bag holds
 REP-103/REP-145 data:
@@ -29,9 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetosis_ros import contract
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.io import frames
+from kinetosis_ros.io import cdr
 from kinetosis_ros.io import ros_messages as rm
+from kinetosis_ros.models import frames
 
 
 @dataclass
@@ -83,10 +85,10 @@ def write_imu_bag(out_path, log: ImuLog, topic="/imu", frame_id="base_link", sta
     store = rm.default_typestore()
     with atomic_output(out_path) as tmp:
         with Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            conn = writer.add_connection(topic, rm.IMU, typestore=store)
+            conn = writer.add_connection(topic, contract.IMU, typestore=store)
             for lo in range(0, stamps.size, 50_000):
                 sl = slice(lo, lo + 50_000)
-                raws = rm.imu_cdr_from_arrays(stamps[sl], frame_id, q[sl], w[sl], s[sl])
+                raws = cdr.imu_cdr_from_arrays(stamps[sl], frame_id, q[sl], w[sl], s[sl])
                 for stamp, raw in zip(stamps[sl].tolist(), raws):
                     writer.write(conn, stamp, raw)
     duration = (t_us[-1] - t_us[0]) * 1e-6

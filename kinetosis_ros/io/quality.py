@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinetosis_ros.contract import NS_PER_S
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.io.ros_messages import NS_PER_S
 
 
 @dataclass(frozen=True)

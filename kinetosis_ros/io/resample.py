@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinetosis_ros.io.frames import quaternion_make_continuous, quaternion_normalize
+from kinetosis_ros.models.frames import quaternion_make_continuous, quaternion_normalize
 
 
 class UniformResampler:

@@ -23,12 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetosis_ros.contract import FRAME_BODY, absolute, model_topic
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import ros_messages as rm
 
-FMSS_TOPIC = "/kinetosis/fmss/{model}"
-CONFLICT_TOPIC = "/kinetosis/conflict/{model}"
-FRAME_BODY = "base_link"
 
 
 def _severity():
@@ -148,7 +146,8 @@ class BagSink:
     def write(self, t_ns, fmss, conflict):
         for m in self.models:
             norm, drive = hill_drive(conflict[m], self.severity)
-            fmss_topic, conflict_topic = FMSS_TOPIC.format(model=m), CONFLICT_TOPIC.format(model=m)
+            fmss_topic, conflict_topic = (absolute(model_topic("fmss", m)),
+                                          absolute(model_topic("conflict", m)))
             for i, stamp in enumerate(np.asarray(t_ns, np.int64).tolist()):
                 self._writer.write(fmss_topic, rm.build_vector3_stamped(
                     self.types, stamp, FRAME_BODY, (fmss[m][i], norm[i], drive[i])), stamp)

@@ -22,27 +22,13 @@ Frames and units (SPEC section 1, REP-103, REP-145)
 from __future__ import annotations
 
 import importlib
-import struct
 from dataclasses import dataclass
 
 import numpy as np
 
-GRAVITY = 9.81
-"""Standard gravity used throughout the project, m/s^2 (SPEC section 1)."""
-
-NS_PER_S = 1_000_000_000
-
-IMU = "sensor_msgs/msg/Imu"
-ODOMETRY = "nav_msgs/msg/Odometry"
-ACCEL_STAMPED = "geometry_msgs/msg/AccelStamped"
-ACCEL_WITH_COVARIANCE_STAMPED = "geometry_msgs/msg/AccelWithCovarianceStamped"
-VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
-DIAGNOSTIC_STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
-KEY_VALUE = "diagnostic_msgs/msg/KeyValue"
-FLOAT64 = "std_msgs/msg/Float64"
-CLOCK = "rosgraph_msgs/msg/Clock"
+from kinetosis_ros.contract import (ACCEL_STAMPED, CLOCK, DIAGNOSTIC_ARRAY, DIAGNOSTIC_STATUS,
+                                    FLOAT64, IMU, JOINT_STATE, KEY_VALUE, NS_PER_S, ODOMETRY,
+                                    VECTOR3_STAMPED)
 
 # Diagnostic levels (diagnostic_msgs/DiagnosticStatus constants) as plain ints.
 DIAG_OK, DIAG_WARN, DIAG_ERROR, DIAG_STALE = 0, 1, 2, 3
@@ -51,14 +37,24 @@ DIAG_OK, DIAG_WARN, DIAG_ERROR, DIAG_STALE = 0, 1, 2, 3
 # --------------------------------------------------------------------------------------------
 # type resolvers
 # --------------------------------------------------------------------------------------------
+def message_class(msgtype):
+    """``pkg/msg/Type`` -> the rosidl (rclpy) message class (InputError when not installed)."""
+    from kinetosis_ros.errors import InputError
+
+    pkg, _, name = msgtype.partition("/msg/")
+    try:
+        return getattr(importlib.import_module(f"{pkg}.msg"), name)
+    except (ImportError, AttributeError) as exc:
+        raise InputError(f"message type {msgtype} is not available: {exc}") from None
+
+
 def rclpy_types():
     """Resolver ``'pkg/msg/Name' -> rclpy message class`` (imports ``pkg.msg`` lazily)."""
     cache = {}
 
     def resolve(name: str):
         if name not in cache:
-            package, _, cls = name.split("/")
-            cache[name] = getattr(importlib.import_module(f"{package}.msg"), cls)
+            cache[name] = message_class(name)
         return cache[name]
 
     return resolve
@@ -73,13 +69,18 @@ def typestore_types(typestore):
     return resolve
 
 
+def jazzy_typestore():
+    """A new ROS 2 Jazzy rosbags typestore (for a caller that registers types of its own)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
 def default_typestore():
     """The ROS 2 Jazzy rosbags typestore (one per process; creating it costs ~50 ms)."""
     global _TYPESTORE
     if _TYPESTORE is None:
-        from rosbags.typesys import Stores, get_typestore
-
-        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+        _TYPESTORE = jazzy_typestore()
     return _TYPESTORE
 
 
@@ -233,137 +234,6 @@ def imu_messages_to_arrays(msgs) -> ImuArrays:
         np.asarray(w, float).reshape(-1, 3), np.asarray(s, float).reshape(-1, 3),
         np.asarray(ok, dtype=bool),
     )
-
-
-# One message at a time, for the live estimator's raw subscription and raw publishers: a
-# struct call instead of rclpy's message objects (which cost more than the models, ~20 us each).
-_CDR_ENCAPSULATION = {b"\x00\x01": "<", b"\x00\x00": ">"}   # CDR_LE, CDR_BE (plain CDR)
-_CDR_HEADER = {e: struct.Struct(e + "iII") for e in "<>"}     # stamp sec, nanosec, len(frame_id)
-# orientation (4), orientation_covariance[0], angular_velocity, linear_acceleration
-_IMU_DOUBLES = {e: struct.Struct(e + "5d64x3d72x3d") for e in "<>"}
-_IMU_DOUBLES_BYTES = 8 * 37
-
-
-def _first_double_offset(frame_id_bytes_with_nul: int) -> int:
-    """Offset of the first float64 after a Header: CDR aligns 8-byte primitives relative to
-    the start of the payload (after the 4-byte encapsulation header)."""
-    return 4 + ((12 + frame_id_bytes_with_nul + 7) // 8) * 8
-
-
-def imu_cdr_to_arrays(raw_messages) -> ImuArrays | None:
-    """Decode many CDR-serialised (ROS 2) Imu messages at once with numpy.
-
-    All float64 fields of ``sensor_msgs/Imu`` follow the header at fixed offsets, so when every
-    message of the batch has the same size (same ``frame_id`` length, the usual case) the batch
-    is one ``(N, size)`` byte matrix and each field a strided view: ~50x faster than
-    deserialising message by message, which matters for 10-hour bags. Returns ``None`` when the
-    batch is not uniform or not little-endian CDR; the caller then falls back to the generic
-    deserialiser.
-    """
-    raw_messages = list(raw_messages)
-    if not raw_messages:
-        return None
-    size = len(raw_messages[0])
-    if size < 16 or any(len(r) != size for r in raw_messages):
-        return None
-    buf = np.frombuffer(b"".join(bytes(r) for r in raw_messages), dtype=np.uint8).reshape(-1, size)
-    # Encapsulation header: 0x00 0x01 = CDR little endian; everything else -> generic path.
-    if not (np.all(buf[:, 0] == 0) and np.all(buf[:, 1] == 1)):
-        return None
-    sec = buf[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)  # Time.sec int32
-    nanosec = buf[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)  # Time.nanosec uint32
-    str_len = buf[:, 12:16].copy().view("<u4")[:, 0]
-    if np.any(str_len != str_len[0]):
-        return None
-    # CDR aligns 8-byte primitives relative to the start of the payload (after the 4-byte
-    # encapsulation header).
-    first_double = _first_double_offset(int(str_len[0]))
-    n_doubles = 4 + 9 + 3 + 9 + 3 + 9
-    if first_double + 8 * n_doubles != size:
-        return None
-    doubles = buf[:, first_double:].copy().view("<f8")
-    orientation = doubles[:, 0:4]
-    orientation_cov0 = doubles[:, 4]
-    angular_velocity = doubles[:, 13:16]
-    linear_acceleration = doubles[:, 25:28]
-    return ImuArrays(
-        sec * NS_PER_S + nanosec, orientation.copy(), angular_velocity.copy(),
-        linear_acceleration.copy(), orientation_cov0 != -1.0,
-    )
-
-
-def imu_cdr_from_arrays(stamp_ns, frame_id, orientation_xyzw, angular_velocity_flu,
-                        specific_force_flu, has_orientation=None):
-    """Serialise many Imu messages to CDR at once (inverse of :func:`imu_cdr_to_arrays`).
-
-    Covariances are zero except ``orientation_covariance[0] = -1`` where ``has_orientation``
-    is False. Returns a list of ``bytes``; used to write long synthetic bags quickly.
-    """
-    stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
-    n = stamp_ns.size
-    frame = str(frame_id).encode() + b"\0"
-    end_of_string = 16 + len(frame)
-    first_double = _first_double_offset(len(frame))
-    size = first_double + 8 * 37
-    buf = np.zeros((n, size), dtype=np.uint8)
-    buf[:, 1] = 1  # CDR little endian
-    sec, nanosec = np.divmod(stamp_ns, NS_PER_S)
-    buf[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
-    buf[:, 8:12] = nanosec.astype("<u4").view(np.uint8).reshape(n, 4)
-    buf[:, 12:16] = np.frombuffer(np.uint32(len(frame)).astype("<u4").tobytes(), np.uint8)
-    buf[:, 16:end_of_string] = np.frombuffer(frame, np.uint8)
-    doubles = np.zeros((n, 37))
-    doubles[:, 0:4] = orientation_xyzw
-    if has_orientation is not None:
-        doubles[:, 4] = np.where(np.asarray(has_orientation, bool), 0.0, -1.0)
-    doubles[:, 13:16] = angular_velocity_flu
-    doubles[:, 25:28] = specific_force_flu
-    buf[:, first_double:] = doubles.astype("<f8").view(np.uint8).reshape(n, 8 * 37)
-    return [row.tobytes() for row in buf]
-
-
-def imu_from_cdr(raw):
-    """One CDR-serialised ``sensor_msgs/Imu`` -> ``(stamp_ns, orientation_xyzw,
-    angular_velocity_flu, specific_force_flu, has_orientation)`` (tuples of floats), like
-    :func:`imu_to_arrays` on the deserialised message.
-
-    Returns ``None`` for an encapsulation other than plain CDR (the caller deserialises such a
-    message generically); raises :class:`~kinetosis_ros.errors.InputError` for a buffer too
-    short for its own header and fields.
-    """
-    endian = _CDR_ENCAPSULATION.get(bytes(raw[0:2]))
-    if endian is None and len(raw) >= 4:
-        return None
-    try:
-        if endian is None:
-            raise struct.error("no encapsulation header")
-        sec, nanosec, n = _CDR_HEADER[endian].unpack_from(raw, 4)
-        first = _first_double_offset(n)
-        if len(raw) < first + _IMU_DOUBLES_BYTES:
-            raise struct.error("short buffer")
-        v = _IMU_DOUBLES[endian].unpack_from(raw, first)
-    except struct.error:
-        from kinetosis_ros.errors import InputError
-
-        raise InputError(f"malformed sensor_msgs/Imu: {len(raw)} bytes") from None
-    return (sec * NS_PER_S + nanosec, v[0:4], v[5:8], v[8:11], v[4] != -1.0)
-
-
-class Vector3StampedCdr:
-    """Serialise ``geometry_msgs/Vector3Stamped`` with a fixed ``frame_id`` to CDR (little
-    endian) in one ``struct`` call; ``rclpy`` publishers take the bytes as they are."""
-
-    def __init__(self, frame_id: str):
-        frame = frame_id.encode() + b"\0"
-        pad = _first_double_offset(len(frame)) - (16 + len(frame))
-        self.frame_id = frame_id
-        self._frame = frame
-        self._struct = struct.Struct(f"<4siII{len(frame)}s{pad}x3d")
-
-    def encode(self, stamp_ns: int, x: float, y: float, z: float) -> bytes:
-        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
-        return self._struct.pack(b"\x00\x01\x00\x00", sec, nanosec, len(self._frame),
-                                 self._frame, x, y, z)
 
 
 def build_imu(types, stamp_ns, frame_id, orientation_xyzw, angular_velocity_flu,

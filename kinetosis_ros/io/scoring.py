@@ -18,14 +18,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kinetosis_ros.contract import MODEL_NAMES, NS_PER_S, STANDARD_GRAVITY_MPS2
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import sources as src
 from kinetosis_ros.io.bags import open_bag
 from kinetosis_ros.io.quality import QualityPolicy, StreamQuality, nominal_interval_ns
 from kinetosis_ros.io.resample import GridAligner, UniformResampler
-from kinetosis_ros.io.ros_messages import GRAVITY, NS_PER_S
 
-MODEL_NAMES = ("nonlinear", "linear")
 
 
 @dataclass(frozen=True)
@@ -220,7 +219,7 @@ class BagScorer:
 
     # ---- model inputs ---------------------------------------------------------------------
     def _head_inputs(self, values):
-        from kinetosis_ros.models.frames import head_inputs_from_imu
+        from kinetosis_ros.models.frames import head_inputs_from_imu, specific_force_flu_from_accel
 
         if self.source.kind == "imu":
             v = values[0]
@@ -230,7 +229,7 @@ class BagScorer:
             return head_inputs_from_imu(s, w, v[:, src.IMU_Q])
         odom, accel = values
         q = odom[:, src.ODOM_Q]
-        s = src.specific_force_flu_from_accel(accel[:, :3], accel[:, 3] > 0.5, q)
+        s = specific_force_flu_from_accel(accel[:, :3], accel[:, 3] > 0.5, q)
         return head_inputs_from_imu(s, odom[:, src.ODOM_W], q)
 
     def _head_inputs_gyro(self, s, omega):
@@ -240,7 +239,7 @@ class BagScorer:
         if isinstance(self.gyro, str):
             n = max(1, min(len(s), int(round(1.0 / dt))))
             mean_s = s[:n].mean(axis=0)
-            g0 = -GRAVITY * mean_s / np.linalg.norm(mean_s)
+            g0 = -STANDARD_GRAVITY_MPS2 * mean_s / np.linalg.norm(mean_s)
             gravity = gravity_head_from_rates(omega, dt, gravity_head_0=g0)
         else:
             last_w, last_g = self.gyro
@@ -251,7 +250,7 @@ class BagScorer:
         g_norm = np.linalg.norm(gravity, axis=-1)
         theta = np.arcsin(np.clip(-gravity[:, 0] / g_norm, -1.0, 1.0))
         phi = np.arctan2(-gravity[:, 1], -gravity[:, 2])
-        a_head = s - np.array([0.0, 0.0, GRAVITY])
+        a_head = s - np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
         return HeadInputs(a_head=a_head, omega_head=omega, gravity_head=gravity,
                           euler_body=np.column_stack([phi, theta, np.zeros_like(phi)]),
                           a_body=body_from_head(a_head))

@@ -18,12 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinetosis_ros import contract
+from kinetosis_ros.contract import WORLD_FRAMES
 from kinetosis_ros.errors import InputError
+from kinetosis_ros.io import cdr
 from kinetosis_ros.io import ros_messages as rm
-from kinetosis_ros.io.frames import quaternion_conjugate, quaternion_rotate
 
-WORLD_FRAMES = ("odom", "map", "world", "earth")
-ACCEL_TYPES = (rm.ACCEL_STAMPED, rm.ACCEL_WITH_COVARIANCE_STAMPED)
+ACCEL_TYPES = (contract.ACCEL_STAMPED, contract.ACCEL_WITH_COVARIANCE_STAMPED)
 
 
 @dataclass
@@ -79,16 +80,16 @@ def select_source(bag, imu_topic=None, odom_topic=None, accel_topic=None) -> Sou
     if imu_topic is not None and odom_topic is not None:
         raise InputError("give either --imu-topic or --odom-topic, not both")
     if imu_topic is not None:
-        return SourceSpec("imu", (_stream(bag, imu_topic, (rm.IMU,), IMU_Q),))
+        return SourceSpec("imu", (_stream(bag, imu_topic, (contract.IMU,), IMU_Q),))
     if odom_topic is not None:
         return _odometry_source(bag, odom_topic, accel_topic)
-    imus = _of_type(bag, (rm.IMU,))
+    imus = _of_type(bag, (contract.IMU,))
     if len(imus) == 1:
-        return SourceSpec("imu", (_stream(bag, imus[0], (rm.IMU,), IMU_Q),))
+        return SourceSpec("imu", (_stream(bag, imus[0], (contract.IMU,), IMU_Q),))
     if len(imus) > 1:
         raise InputError(f"{where}: {len(imus)} sensor_msgs/Imu topics ({', '.join(imus)}); "
                          "choose one with --imu-topic")
-    odoms = _of_type(bag, (rm.ODOMETRY,))
+    odoms = _of_type(bag, (contract.ODOMETRY,))
     if len(odoms) == 1:
         return _odometry_source(bag, odoms[0], accel_topic)
     if len(odoms) > 1:
@@ -109,7 +110,7 @@ def _stream(bag, topic, types, quaternion_columns):
 
 
 def _odometry_source(bag, odom_topic, accel_topic):
-    odom = _stream(bag, odom_topic, (rm.ODOMETRY,), ODOM_Q)
+    odom = _stream(bag, odom_topic, (contract.ODOMETRY,), ODOM_Q)
     if accel_topic is None:
         accels = _of_type(bag, ACCEL_TYPES)
         if len(accels) != 1:
@@ -128,16 +129,16 @@ def decode(bag, stream: StreamSpec, items) -> Decoded:
     """Decode ``[(topic, log_ns, raw), ...]`` of one stream."""
     log_ns = np.fromiter((i[1] for i in items), dtype=np.int64, count=len(items))
     raws = [i[2] for i in items]
-    if stream.msgtype == rm.IMU:
-        arrays = rm.imu_cdr_to_arrays(raws) if bag.is_cdr else None
+    if stream.msgtype == contract.IMU:
+        arrays = cdr.imu_cdr_to_arrays(raws) if bag.is_cdr else None
         if arrays is None:
-            arrays = rm.imu_messages_to_arrays(bag.deserialize(r, rm.IMU) for r in raws)
+            arrays = rm.imu_messages_to_arrays(bag.deserialize(r, contract.IMU) for r in raws)
         values = np.concatenate([arrays.orientation_xyzw, arrays.angular_velocity_flu,
                                  arrays.specific_force_flu], axis=1)
         return Decoded(arrays.stamp_ns, log_ns, values, np.isfinite(values).all(axis=1),
                        arrays.has_orientation)
     msgs = [bag.deserialize(r, stream.msgtype) for r in raws]
-    if stream.msgtype == rm.ODOMETRY:
+    if stream.msgtype == contract.ODOMETRY:
         rows = [rm.odometry_to_arrays(m) for m in msgs]
         t = np.array([r[0] for r in rows], dtype=np.int64)
         values = np.array([np.concatenate([r[2], r[4]]) for r in rows]).reshape(-1, 7)
@@ -147,14 +148,3 @@ def decode(bag, stream: StreamSpec, items) -> Decoded:
         world = np.array([m.header.frame_id.lstrip("/") in WORLD_FRAMES for m in msgs], bool)
         values = np.column_stack([np.array([r[1] for r in rows]).reshape(-1, 3), world])
     return Decoded(t, log_ns, values, np.isfinite(values).all(axis=1))
-
-
-def specific_force_flu_from_accel(accel, accel_in_world, orientation_xyzw, g=rm.GRAVITY):
-    """Ideal-IMU specific force in FLU from kinematic acceleration (FLU, or ENU where
-    ``accel_in_world``) and the orientation FLU->ENU: ``s = a_flu - R^T (0, 0, -g)``."""
-    q = np.asarray(orientation_xyzw, float)
-    a = np.asarray(accel, float)
-    q_inv = quaternion_conjugate(q)
-    a_flu = np.where(np.asarray(accel_in_world, bool)[:, None], quaternion_rotate(q_inv, a), a)
-    gravity_flu = quaternion_rotate(q_inv, np.broadcast_to([0.0, 0.0, -g], a.shape))
-    return a_flu - gravity_flu

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetosis_ros import contract
+from kinetosis_ros.io import cdr
 from kinetosis_ros.io import ros_messages as rm
 
 
@@ -49,7 +51,7 @@ class SineMotion:
 
 
 def write_imu_bag(path, duration_s, rate_hz=100.0, motion=SineMotion(), topic="/imu",
-                  frame_id="base_link", storage="mcap", start_ns=1_700_000_000 * rm.NS_PER_S,
+                  frame_id="base_link", storage="mcap", start_ns=1_700_000_000 * contract.NS_PER_S,
                   stamps_ns=None, chunk=50_000, transform=None, ros1=False, log_ns=None):
     """Write an IMU bag of ``motion`` and return the sample stamps' count.
 
@@ -79,7 +81,7 @@ def write_imu_bag(path, duration_s, rate_hz=100.0, motion=SineMotion(), topic="/
 
     plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
     with Writer(path, version=9, storage_plugin=plugin) as writer:
-        conn = writer.add_connection(topic, rm.IMU, typestore=typestore)
+        conn = writer.add_connection(topic, contract.IMU, typestore=typestore)
         for lo in range(0, stamps_ns.size, chunk):
             t_ns, t_log = stamps_ns[lo:lo + chunk], log_ns[lo:lo + chunk]
             s, w, q = motion.imu((t_ns - t0) * 1e-9)
@@ -87,7 +89,7 @@ def write_imu_bag(path, duration_s, rate_hz=100.0, motion=SineMotion(), topic="/
             if transform is not None:
                 t_ns, s, w, q, has_q = transform(t_ns, s, w, q)
             for stamp, raw in zip(t_log.tolist(),
-                                  rm.imu_cdr_from_arrays(t_ns, frame_id, q, w, s, has_q)):
+                                  cdr.imu_cdr_from_arrays(t_ns, frame_id, q, w, s, has_q)):
                 writer.write(conn, stamp, raw)
     return int(stamps_ns.size)
 
@@ -100,12 +102,12 @@ def _write_ros1(path, stamps_ns, motion, topic, frame_id, transform):
     types = rm.typestore_types(store)
     t0 = int(stamps_ns[0])
     with Writer(path) as writer:
-        conn = writer.add_connection(topic, rm.IMU, typestore=store)
+        conn = writer.add_connection(topic, contract.IMU, typestore=store)
         s, w, q = motion.imu((stamps_ns - t0) * 1e-9)
         has_q = np.ones(stamps_ns.size, bool)
         if transform is not None:
             stamps_ns, s, w, q, has_q = transform(stamps_ns, s, w, q)
         for i, stamp in enumerate(stamps_ns.tolist()):
             msg = rm.build_imu(types, stamp, frame_id, q[i] if has_q[i] else None, w[i], s[i])
-            writer.write(conn, stamp, store.serialize_ros1(msg, rm.IMU))
+            writer.write(conn, stamp, store.serialize_ros1(msg, contract.IMU))
     return int(stamps_ns.size)

@@ -18,15 +18,20 @@ translational input is the perturbation specific force (accelerometer reading mi
 * state path: :func:`head_inputs_from_body_states` (rigid-body states and their derivatives);
 * IMU path: :func:`head_inputs_from_imu` (REP-145 specific force, angular rate, orientation).
 
-All functions are vectorised: the last axis holds the vector components, everything in front
-(batch, time) broadcasts.
+The array functions are vectorised: the last axis holds the vector components, everything in
+front (batch, time) broadcasts.  The quaternion algebra and the FRD/NED -> FLU/ENU conversions
+of flight logs follow them; last come the one-sample ``*_scalar`` versions of the nodes' hot
+paths (plain floats; :func:`head_inputs_from_imu_scalar` compiled with numba), each tested equal
+to its array version.  This is the only module that converts between frames.
 """
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from kinetosis_ros.contract import STANDARD_GRAVITY_MPS2
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.models.parameters import G_MPS2
+from kinetosis_ros.models.jit import njit
 
 E_FROM_FRD = np.diag([1.0, -1.0, -1.0])
 """Rotation body FRD -> head E / base_link FLU (its own inverse)."""
@@ -110,7 +115,7 @@ def omega_head_from_body_rates(pqr_frd):
     return head_from_body(pqr_frd)
 
 
-def gravity_body_from_euler(phi, theta, g=G_MPS2):
+def gravity_body_from_euler(phi, theta, g=STANDARD_GRAVITY_MPS2):
     """Gravity vector in body FRD, m/s^2, for Euler angles phi, theta (rad, FRD rel. NED)."""
     phi = np.asarray(phi, dtype=float)
     theta = np.asarray(theta, dtype=float)
@@ -119,13 +124,14 @@ def gravity_body_from_euler(phi, theta, g=G_MPS2):
     )
 
 
-def gravity_head_from_euler(phi, theta, g=G_MPS2):
+def gravity_head_from_euler(phi, theta, g=STANDARD_GRAVITY_MPS2):
     """Gravity seen in the head, ``g_E = R_E^T (0, 0, -g)``, m/s^2; small angles:
     ``(-g theta, -g phi, -g)`` (SPEC §1)."""
     return head_from_body(gravity_body_from_euler(phi, theta, g))
 
 
-def gravity_head_from_rates(omega_head, dt, gravity_head_0=(0.0, 0.0, -G_MPS2)):
+def gravity_head_from_rates(omega_head, dt,
+                            gravity_head_0=(0.0, 0.0, -STANDARD_GRAVITY_MPS2)):
     """Integrate Eq. 3, ``dg/dt = -omega x g``, over uniformly sampled rates (..., T, 3).
 
     For data with angular rates but no attitude.  The step is an exact rotation per sample
@@ -156,7 +162,7 @@ def _rotate(vector, rotation_vector):
     return np.where(angle > 1e-12, rotated, vector + np.cross(rotation_vector, vector))
 
 
-def specific_force_body(states, state_derivatives, g=G_MPS2):
+def specific_force_body(states, state_derivatives, g=STANDARD_GRAVITY_MPS2):
     """Specific force (accelerometer reading) in body FRD, m/s^2, from rigid-body states.
 
     ``s_f = d(v_b)/dt + omega x v_b - g_b``: exact rigid-body kinematics; at hover, linearised,
@@ -173,7 +179,7 @@ def specific_force_body(states, state_derivatives, g=G_MPS2):
     return xdot[..., 0:3] + np.cross(rates, velocity) - gravity_body_from_euler(x[..., 6], x[..., 7], g)
 
 
-def perturbation_specific_force_body(states, state_derivatives, g=G_MPS2):
+def perturbation_specific_force_body(states, state_derivatives, g=STANDARD_GRAVITY_MPS2):
     """Specific force minus its level-hover trim ``(0, 0, -g)``, body FRD, m/s^2 (Eq. 15 input)."""
     return specific_force_body(states, state_derivatives, g) + np.array([0.0, 0.0, g])
 
@@ -185,7 +191,7 @@ def _check_state_array(name, value, width):
     return value
 
 
-def head_inputs_from_body_states(states, state_derivatives, g=G_MPS2):
+def head_inputs_from_body_states(states, state_derivatives, g=STANDARD_GRAVITY_MPS2):
     """Model inputs from rigid-body states (the state path of SPEC §1).
 
     Parameters
@@ -254,7 +260,6 @@ def quaternion_from_rotation_matrix(R):
     pick = np.argmax(candidates, axis=-1)
     q = np.empty((m.shape[0], 4))
     d = (m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1])
-    s = (m[:, 0, 1] + m[:, 1, 0], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1])
     for i, sel in ((0, pick == 0), (1, pick == 1), (2, pick == 2), (3, pick == 3)):
         if not sel.any():
             continue
@@ -310,7 +315,8 @@ def euler_from_quaternion_enu_flu(q_xyzw):
     return euler_from_rotation_ned_frd(R_ned_frd)
 
 
-def head_inputs_from_imu(specific_force_flu, angular_velocity_flu, orientation_xyzw, g=G_MPS2):
+def head_inputs_from_imu(specific_force_flu, angular_velocity_flu, orientation_xyzw,
+                         g=STANDARD_GRAVITY_MPS2):
     """Model inputs from IMU samples (the IMU path of SPEC §1).
 
     Parameters
@@ -351,7 +357,7 @@ def head_inputs_from_imu(specific_force_flu, angular_velocity_flu, orientation_x
     )
 
 
-def imu_from_body_states(states, state_derivatives, g=G_MPS2):
+def imu_from_body_states(states, state_derivatives, g=STANDARD_GRAVITY_MPS2):
     """What an ideal IMU at the head reads for rigid-body motion (the inverse of the IMU path).
 
     Returns ``(specific_force_flu, angular_velocity_flu, orientation_xyzw)``, REP-145 conventions;
@@ -364,3 +370,239 @@ def imu_from_body_states(states, state_derivatives, g=G_MPS2):
         head_from_body(x[..., 3:6]),
         quaternion_enu_flu_from_euler(x[..., 6], x[..., 7], x[..., 8]),
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Quaternion algebra and the aerospace (FRD/NED) -> ROS (FLU/ENU) conversions of flight logs.
+#
+# Quaternions are ``(x, y, z, w)`` (ROS order), Hamilton product, and ``q_a_b`` rotates vectors
+# given in frame ``b`` into frame ``a``: ``v_a = R(q_a_b) v_b``.  Flight logs (PX4 ULog,
+# ArduPilot DataFlash) use body FRD and world NED; an attitude ``q_ned_frd`` (PX4's
+# ``vehicle_attitude.q``) becomes ``q_enu_flu = q_enu_ned * q_ned_frd * q_frd_flu``.  An
+# accelerometer's specific force and a gyro's rate transform as plain body vectors (FLU <- FRD):
+# level at rest an FRD accelerometer reads ``(0, 0, -g)`` and the FLU one ``(0, 0, +g)``
+# (REP-145).
+# ---------------------------------------------------------------------------------------------
+_S = np.sqrt(0.5)
+Q_FRD_FLU = np.array([1.0, 0.0, 0.0, 0.0])  # pi about x (its own inverse up to sign)
+Q_ENU_NED = np.array([_S, _S, 0.0, 0.0])  # pi about (1, 1, 0)/sqrt(2)
+
+
+def quaternion_multiply(q1, q2):
+    """Hamilton product ``q1 * q2`` of ``(..., 4)`` arrays in ``(x, y, z, w)`` order."""
+    q1, q2 = np.asarray(q1, float), np.asarray(q2, float)
+    x1, y1, z1, w1 = np.moveaxis(q1, -1, 0)
+    x2, y2, z2, w2 = np.moveaxis(q2, -1, 0)
+    return np.stack([
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+    ], axis=-1)
+
+
+def quaternion_normalize(q):
+    q = np.asarray(q, float)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quaternion_rotate(q, v):
+    """Rotate vectors ``v (..., 3)`` by unit quaternions ``q (..., 4)``: ``R(q) v``."""
+    q, v = np.asarray(q, float), np.asarray(v, float)
+    u, w = q[..., :3], q[..., 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def quaternion_conjugate(q):
+    q = np.asarray(q, float)
+    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
+
+
+def quaternion_make_continuous(q, reference=None):
+    """Flip signs so consecutive quaternions (axis -2 is time) lie in the same hemisphere.
+
+    ``q`` and ``-q`` are the same rotation; interpolating between them goes through zero.
+    ``reference`` (4,) is the sample before ``q[0]`` (streaming chunk boundary).
+    """
+    q = np.array(q, dtype=float, copy=True)
+    if q.shape[-2] == 0:
+        return q
+    prev = np.concatenate([q[..., :1, :] if reference is None else
+                           np.asarray(reference, float)[..., None, :], q[..., :-1, :]], axis=-2)
+    # Sign of each step relative to its predecessor, accumulated along time.
+    step = np.where(np.sum(q * prev, axis=-1) < 0.0, -1.0, 1.0)
+    return q * np.cumprod(step, axis=-1)[..., None]
+
+
+def quaternion_from_euler_zyx(roll, pitch, yaw):
+    """``(x, y, z, w)`` of the aerospace Z-Y-X (yaw, pitch, roll) Euler sequence.
+
+    With roll/pitch/yaw of a body FRD frame relative to NED this is ``q_ned_frd``.
+    """
+    roll, pitch, yaw = (np.asarray(a, float) for a in (roll, pitch, yaw))
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return np.stack([
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    ], axis=-1)
+
+
+def euler_zyx_from_quaternion(q):
+    """Inverse of :func:`quaternion_from_euler_zyx`: ``(roll, pitch, yaw)`` arrays, rad."""
+    x, y, z, w = np.moveaxis(np.asarray(q, float), -1, 0)
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def vector_flu_from_frd(v_frd):
+    """Body vector FRD -> FLU: ``(x, -y, -z)``."""
+    return np.asarray(v_frd, float) @ E_FROM_FRD.T
+
+
+def vector_enu_from_ned(v_ned):
+    """World vector NED -> ENU: ``(y, x, -z)``."""
+    return np.asarray(v_ned, float) @ NED_FROM_ENU.T
+
+
+def quaternion_enu_flu_from_ned_frd(q_ned_frd_xyzw):
+    """Attitude FRD->NED (``(x, y, z, w)``) -> attitude FLU->ENU (``(x, y, z, w)``)."""
+    q = quaternion_multiply(Q_ENU_NED, quaternion_multiply(q_ned_frd_xyzw, Q_FRD_FLU))
+    return quaternion_normalize(q)
+
+
+def wxyz_to_xyzw(q_wxyz):
+    """PX4/ArduPilot quaternion order ``(w, x, y, z)`` -> ROS ``(x, y, z, w)``."""
+    q = np.asarray(q_wxyz, float)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def specific_force_flu_from_accel(accel, accel_in_world, orientation_xyzw,
+                                  g=STANDARD_GRAVITY_MPS2):
+    """Ideal-IMU specific force in FLU from kinematic acceleration (FLU, or ENU where
+    ``accel_in_world``) and the orientation FLU->ENU: ``s = a_flu - R^T (0, 0, -g)``.
+
+    Arrays: ``accel`` (N, 3), ``accel_in_world`` (N,) bool, ``orientation_xyzw`` (N, 4).
+    """
+    q = np.asarray(orientation_xyzw, float)
+    a = np.asarray(accel, float)
+    q_inv = quaternion_conjugate(q)
+    a_flu = np.where(np.asarray(accel_in_world, bool)[:, None], quaternion_rotate(q_inv, a), a)
+    gravity_flu = quaternion_rotate(q_inv, np.broadcast_to([0.0, 0.0, -g], a.shape))
+    return a_flu - gravity_flu
+
+
+# ---------------------------------------------------------------------------------------------
+# One-sample versions for the per-sample hot paths of the nodes: the vectorised functions
+# above written out for scalars (numpy's per-call overhead on 3-vectors costs more than the
+# arithmetic).  test_models_frames compares every one with its array version.
+# ---------------------------------------------------------------------------------------------
+Q_ENU_NED_SCALAR = (math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0)
+Q_FRD_FLU_SCALAR = (1.0, 0.0, 0.0, 0.0)
+
+
+def quaternion_multiply_scalar(a, b):
+    """Hamilton product of two (x, y, z, w) tuples (= :func:`quaternion_multiply`)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
+
+
+
+
+def quaternion_enu_flu_from_euler_scalar(phi, theta, psi):
+    """ROS orientation (x, y, z, w), w >= 0, of base_link FLU in ENU from ZYX Euler angles (rad)
+    of the FRD body in NED (= models.frames.quaternion_enu_flu_from_euler for one sample)."""
+    cf, sf = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    ct, st = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cp, sp = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    q_ned_frd = (sf * ct * cp - cf * st * sp, cf * st * cp + sf * ct * sp,
+                 cf * ct * sp - sf * st * cp, cf * ct * cp + sf * st * sp)
+    q = quaternion_multiply_scalar(quaternion_multiply_scalar(Q_ENU_NED_SCALAR, q_ned_frd),
+                                   Q_FRD_FLU_SCALAR)
+    return tuple(-c for c in q) if q[3] < 0 else q
+
+
+def rotation_enu_flu_scalar(q):
+    """Rows of R_enu<-flu (3 tuples) of a quaternion (x, y, z, w), normalised first."""
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    x, y, z, w = q[0] / n, q[1] / n, q[2] / n, q[3] / n
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+            (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+            (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)))
+
+
+def euler_from_quaternion_enu_flu_scalar(q):
+    """(phi, theta, psi) of the FRD body in NED from a ROS orientation (FLU in ENU)."""
+    r = rotation_enu_flu_scalar(q)
+    # R_ned_frd = NED_FROM_ENU R E_FROM_FRD: rows (R1, R0, -R2), columns 1 and 2 negated.
+    return (math.atan2(r[2][1], r[2][2]), math.asin(min(1.0, max(-1.0, r[2][0]))),
+            math.atan2(r[0][0], r[1][0]))
+
+
+def body_state_from_odometry_scalar(linear_flu, angular_flu, orientation_xyzw):
+    """Odometry (REP-103: body twist FLU, orientation FLU in ENU) -> FRD states
+    u v w p q r phi theta psi (SI), one sample."""
+    v, w = linear_flu, angular_flu
+    return np.array([v[0], -v[1], -v[2], w[0], -w[1], -w[2],
+                     *euler_from_quaternion_enu_flu_scalar(orientation_xyzw)])
+
+
+def imu_from_body_state_scalar(x, xdot, g=STANDARD_GRAVITY_MPS2):
+    """Ideal IMU (specific force FLU, angular velocity FLU, orientation) for one sample.
+
+    ``s_f = v_b' + omega x v_b - g_b`` in FRD, then FLU (= models.frames.imu_from_body_states).
+    """
+    u, v, w, p, q, r, phi, theta, psi = (float(c) for c in x)
+    ud, vd, wd = float(xdot[0]), float(xdot[1]), float(xdot[2])
+    gx = -g * math.sin(theta)
+    gy = g * math.sin(phi) * math.cos(theta)
+    gz = g * math.cos(phi) * math.cos(theta)
+    s_frd = (ud + (q * w - r * v) - gx, vd + (r * u - p * w) - gy, wd + (p * v - q * u) - gz)
+    return ((s_frd[0], -s_frd[1], -s_frd[2]), (p, -q, -r),
+            quaternion_enu_flu_from_euler_scalar(phi, theta, psi))
+
+
+def specific_force_flu_from_accel_scalar(accel_flu, orientation_xyzw,
+                                         g=STANDARD_GRAVITY_MPS2):
+    """What an IMU reads, ``s = a - R^T (0, 0, -g)``, from base_link's kinematic acceleration
+    (one sample; = :func:`specific_force_flu_from_accel` with the acceleration in FLU).
+
+    ``accel_flu`` is the inertial acceleration expressed in base_link (gravity excluded, as on
+    ``geometry_msgs/AccelStamped`` from a state estimator); ``orientation_xyzw`` FLU in ENU.
+    """
+    R_enu_flu = rotation_matrix_from_quaternion(orientation_xyzw)
+    return np.asarray(accel_flu, float) - R_enu_flu.T @ np.array([0.0, 0.0, -g])
+
+
+@njit(cache=True)
+def head_inputs_from_imu_scalar(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, g, u9):
+    """One IMU sample (FLU specific force, FLU rates, FLU->ENU quaternion xyzw) -> ``u9`` (9,) =
+    [a_head, omega_head, gravity_head] in place; returns ``(a_body FRD (3), euler_body (3))``.
+
+    The single-quaternion form of :func:`head_inputs_from_imu`, compiled: the live estimator's
+    hot path (models.online) calls it inside its own compiled kernel.
+    """
+    inv = 1.0 / math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    qx, qy, qz, qw = qx * inv, qy * inv, qz * inv, qw * inv
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r10 = 2.0 * (qx * qy + qz * qw)
+    r20 = 2.0 * (qx * qz - qy * qw)
+    r21 = 2.0 * (qy * qz + qx * qw)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    u9[0], u9[1], u9[2] = s0, s1, s2 - g              # a_E = s - (0, 0, g)
+    u9[3], u9[4], u9[5] = w0, w1, w2
+    u9[6], u9[7], u9[8] = -g * r20, -g * r21, -g * r22   # g_E = R^T (0, 0, -g)
+    # R_ned_frd = NED_FROM_ENU R E_FROM_FRD: rows (R1, R0, -R2), columns 1 and 2 negated.
+    euler = (math.atan2(r21, r22), math.asin(min(1.0, max(-1.0, r20))), math.atan2(r00, r10))
+    a_body = (u9[0], -u9[1], -u9[2])
+    return a_body, euler

@@ -3,7 +3,8 @@
 :meth:`NonlinearSVC.simulate` and :meth:`LinearSVC.simulate` stream chunks of any length, but a
 chunk of one sample pays numpy's per-call overhead many times over.  :class:`OneSampleStep` runs
 exactly the same arithmetic for one IMU sample as one compiled call -- the frames of
-:func:`~kinetosis_ros.models.frames.head_inputs_from_imu` written out for one quaternion, the
+:func:`~kinetosis_ros.models.frames.head_inputs_from_imu` for one quaternion
+(:func:`~kinetosis_ros.models.frames.head_inputs_from_imu_scalar`, compiled), the
 nonlinear model's RK4 kernel (:func:`~kinetosis_ros.models.svc_nonlinear.compiled_kernel`'s
 per-stream body), the models' own discrete filters
 (:func:`~kinetosis_ros.models.svc_linear.axis_filters`,
@@ -17,14 +18,16 @@ import math
 import numpy as np
 
 from kinetosis_ros.models import severity, svc_linear, svc_nonlinear
-from kinetosis_ros.models.svc_nonlinear import _integrate_one_kernel, _njit
+from kinetosis_ros.models.frames import head_inputs_from_imu_scalar
+from kinetosis_ros.models.jit import njit, numba
+from kinetosis_ros.models.svc_nonlinear import _integrate_one_kernel
 
 OUT_COLUMNS = ("conflict_x", "conflict_y", "conflict_z", "fmss", "drive", "norm")
 """Columns of the per-model output row of the compiled step (conflict in m/s^2, head frame E;
 FMSS 0..20; the Hill drive ``P h``; ``|conflict|`` in m/s^2)."""
 
 
-@_njit(cache=True)
+@njit(cache=True)
 def df2t_step(b, a, x, z):
     """One sample of ``scipy.signal.lfilter`` (direct form II transposed, order 2; a[0] = 1).
 
@@ -36,30 +39,7 @@ def df2t_step(b, a, x, z):
     return y
 
 
-@_njit(cache=True)
-def head_inputs_one(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, g, u9):
-    """One IMU sample (FLU specific force, FLU rates, FLU->ENU quaternion xyzw) -> ``u9`` (9,) =
-    [a_head, omega_head, gravity_head] in place; returns ``(a_body FRD (3), euler_body (3))``.
-
-    The single-quaternion form of :func:`~kinetosis_ros.models.frames.head_inputs_from_imu`.
-    """
-    inv = 1.0 / math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-    qx, qy, qz, qw = qx * inv, qy * inv, qz * inv, qw * inv
-    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r10 = 2.0 * (qx * qy + qz * qw)
-    r20 = 2.0 * (qx * qz - qy * qw)
-    r21 = 2.0 * (qy * qz + qx * qw)
-    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-    u9[0], u9[1], u9[2] = s0, s1, s2 - g              # a_E = s - (0, 0, g)
-    u9[3], u9[4], u9[5] = w0, w1, w2
-    u9[6], u9[7], u9[8] = -g * r20, -g * r21, -g * r22   # g_E = R^T (0, 0, -g)
-    # R_ned_frd = NED_FROM_ENU R E_FROM_FRD: rows (R1, R0, -R2), columns 1 and 2 negated.
-    euler = (math.atan2(r21, r22), math.asin(min(1.0, max(-1.0, r20))), math.atan2(r00, r10))
-    a_body = (u9[0], -u9[1], -u9[2])
-    return a_body, euler
-
-
-@_njit(cache=True)
+@njit(cache=True)
 def _lagged_hill(norm, hill_b, hill_n, P, lag_b, lag_a, lag_zi, row):
     """Severity stage for one sample: Hill drive ``P h`` and the lag (FMSS) into ``row[3:6]``."""
     ratio = (norm / hill_b) ** hill_n
@@ -69,7 +49,7 @@ def _lagged_hill(norm, hill_b, hill_n, P, lag_b, lag_a, lag_zi, row):
     row[5] = norm
 
 
-@_njit(cache=True)
+@njit(cache=True)
 def _one_sample_kernel(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, cfg, p, n_sub,
                        x_nl, last_u, lag_nl, zi_lin, lag_lin, filt_b, filt_a, run_nl, run_lin,
                        out):
@@ -78,7 +58,7 @@ def _one_sample_kernel(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, cfg, p, n_sub,
     g, dt, Ka, hill_b, hill_n, P = cfg[0], cfg[1], cfg[2], cfg[3], cfg[4], cfg[5]
     lag_b, lag_a = cfg[6:9], cfg[9:12]
     u = np.empty((2, 9))
-    a_body, euler = head_inputs_one(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, g, u[1])
+    a_body, euler = head_inputs_from_imu_scalar(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, g, u[1])
     if run_nl:
         u[0] = last_u
         conflict = np.empty((2, 3))
@@ -126,7 +106,7 @@ class OneSampleStep:
         filters = svc_linear.axis_filters(params, self.dt_s)
         self.filt_b = np.array([np.asarray(b) / a[0] for b, a in filters], dtype=np.float64)
         self.filt_a = np.array([np.asarray(a) / a[0] for b, a in filters], dtype=np.float64)
-        self.compiled = svc_nonlinear._numba is not None and (
+        self.compiled = numba is not None and (
             nonlinear is None or nonlinear.use_numba or not self.run_nl)
         max_step = nonlinear.max_step_s if nonlinear is not None else \
             svc_nonlinear.DEFAULT_MAX_STEP_S
@@ -146,7 +126,8 @@ class OneSampleStep:
     def head_inputs(self, s, w, q):
         """One IMU sample -> (u9 = [a_head, omega_head, gravity_head], a_body (3,), euler (3,))."""
         u9 = np.empty(9)
-        a_body, euler = head_inputs_one(*map(float, (*s, *w, *q)), self.params.g_mps2, u9)
+        a_body, euler = head_inputs_from_imu_scalar(*map(float, (*s, *w, *q)), self.params.g_mps2,
+                                                    u9)
         return u9, a_body, euler
 
     def _arrays(self, nl, li):

@@ -20,11 +20,8 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from kinetosis_ros.contract import STANDARD_GRAVITY_MPS2
 from kinetosis_ros.models import calibration
-
-G_MPS2 = 9.81
-"""Gravity, m/s^2 (SPEC §1)."""
-
 
 @dataclass(frozen=True)
 class SeverityParams:
@@ -77,7 +74,7 @@ class SVCParams:
     tau_a_s: float = 190.0
     """Adaptation time constant of the semicircular canals, s (Kamiji et al. 2007)."""
     severity: SeverityParams = field(default_factory=SeverityParams)
-    g_mps2: float = G_MPS2
+    g_mps2: float = STANDARD_GRAVITY_MPS2
 
     @classmethod
     def published(cls):

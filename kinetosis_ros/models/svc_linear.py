@@ -18,7 +18,6 @@ Input vector order (Eq. 15): ``u_MS = [a_x a_y a_z (FRD, m/s^2), phi theta psi (
 p q r (FRD, rad/s)]``; state order (Eq. 14): ``v, v_hat, xi1, xi2, z, da_I, dv_I`` (each x y z,
 head frame).
 """
-import os
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -27,6 +26,7 @@ from scipy import signal
 
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import E_FROM_FRD, HeadInputs
+from kinetosis_ros.models.jit import njit, numba, numba_wanted
 from kinetosis_ros.models.parameters import SVCParams
 from kinetosis_ros.models.severity import LagState, severity_score
 from kinetosis_ros.models.svc_nonlinear import N_STATES, STATE_SLICES, SVCResult, check_dt, rhs_numpy
@@ -232,16 +232,6 @@ def linear_drive_head(a_body, euler_body, params):
     )
 
 
-try:  # numba is optional: without it the scipy.signal path runs.
-    import numba as _numba
-except ImportError:  # pragma: no cover
-    _numba = None
-
-
-def _numba_wanted():
-    return _numba is not None and os.environ.get("KINETOSIS_NO_NUMBA", "") in ("", "0")
-
-
 def _linear_fmss_py(a, e, g, Ka, B, A, zi, b_hill, n_hill, P, bl, al, lag, conflict, fmss):
     """One pass per stream: drive (Eq. 16), the three conflict biquads (direct form II
     transposed, as scipy.signal.lfilter), Hill and the severity lag; zi (N, 3, 2) and lag (N, 2)
@@ -283,7 +273,7 @@ def _linear_fmss_py(a, e, g, Ka, B, A, zi, b_hill, n_hill, P, bl, al, lag, confl
         lag[j, 0], lag[j, 1] = l0, l1
 
 
-_linear_fmss_kernel = _numba.njit(cache=True)(_linear_fmss_py) if _numba is not None else None
+_linear_fmss_kernel = njit(cache=True)(_linear_fmss_py) if numba is not None else None
 
 
 @dataclass
@@ -308,7 +298,7 @@ class LinearSVC:
 
     def __init__(self, params=None, use_numba=None):
         self.params = params or SVCParams()
-        self.use_numba = _numba_wanted() if use_numba is None else bool(use_numba)
+        self.use_numba = numba_wanted() if use_numba is None else bool(use_numba)
 
     def simulate(self, inputs, dt, state=None):
         if not isinstance(inputs, HeadInputs):

@@ -30,13 +30,13 @@ with numba when it is installed (``KINETOSIS_NO_NUMBA=1`` forces the pure-numpy 
 vectorised over the batch and tested against the kernel).
 """
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import HeadInputs
+from kinetosis_ros.models.jit import njit, numba, numba_wanted, prange
 from kinetosis_ros.models.parameters import SVCParams
 from kinetosis_ros.models.severity import LagState, severity_score
 
@@ -55,12 +55,6 @@ STATE_SLICES = {
 DEFAULT_MAX_STEP_S = 0.05
 """Largest RK4 sub-step, s.  The fastest model mode is ~1.6 rad/s, so 0.05 s keeps the
 integration error far below the input interpolation error at any sample rate."""
-
-
-def _use_numba():
-    if os.environ.get("KINETOSIS_NO_NUMBA", "") not in ("", "0"):
-        return False
-    return _numba is not None
 
 
 # --------------------------------------------------------------------------------------------
@@ -139,23 +133,11 @@ def _integrate_numpy(u, dt, n_sub, x, params):
 # Compiled kernel: the same equations, scalar form, one batch member at a time.
 # --------------------------------------------------------------------------------------------
 
-try:  # numba is optional: without it the numpy path runs.
-    import numba as _numba
-
-    _njit, _prange = _numba.njit, _numba.prange
-except ImportError:  # pragma: no cover - exercised by KINETOSIS_NO_NUMBA in the tests instead
-    _numba = None
-
-    def _njit(*args, **kwargs):
-        return lambda f: f
-
-    _prange = range
-
 # Module-level functions so that numba's on-disk cache (cache=True) finds them again in the
 # next process: compiled once per machine, loaded from the cache afterwards.
 
 
-@_njit(cache=True)
+@njit(cache=True)
 def _kernel_constants(p):
     """Per-call constants of :func:`_rhs_kernel` from the parameter array p: every division of
     the right-hand side done once (a division costs ~4-10 multiplications on the hot path)."""
@@ -172,7 +154,7 @@ def _kernel_constants(p):
     return q
 
 
-@_njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def _rhs_kernel(x, u, q, dx):
     """:func:`rhs_numpy` for one state x (21,), inputs u (9,) = [a, omega, g], constants q
     (:func:`_kernel_constants`); -> dx."""
@@ -207,7 +189,7 @@ def _rhs_kernel(x, u, q, dx):
     dx[14] = (wh2 - x[14]) * inv_td
 
 
-@_njit(cache=True)
+@njit(cache=True)
 def _integrate_one_kernel(u, dt, n_sub, x, p, conflict):
     """RK4 with first-order hold over the samples u (T, 9); x (21,) in place; conflict (T, 3)."""
     q = _kernel_constants(p)
@@ -247,21 +229,21 @@ def _integrate_one_kernel(u, dt, n_sub, x, p, conflict):
             conflict[k, i] = x[i] - x[3 + i]
 
 
-@_njit(cache=True)
+@njit(cache=True)
 def _serial_kernel(u, dt, n_sub, x, p, conflict):
     for b in range(u.shape[0]):
         _integrate_one_kernel(u[b], dt, n_sub, x[b], p, conflict[b])
 
 
-@_njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True)
 def _parallel_kernel(u, dt, n_sub, x, p, conflict):
-    for b in _prange(u.shape[0]):
+    for b in prange(u.shape[0]):
         _integrate_one_kernel(u[b], dt, n_sub, x[b], p, conflict[b])
 
 
 def _compile_kernels():
     """The compiled (serial, parallel) kernels; raises ImportError without numba."""
-    if _numba is None:
+    if numba is None:
         raise ImportError("numba is not installed")
     return _serial_kernel, _parallel_kernel
 
@@ -341,7 +323,7 @@ class NonlinearSVC:
     def __init__(self, params=None, max_step_s=DEFAULT_MAX_STEP_S, use_numba=None):
         self.params = params or SVCParams()
         self.max_step_s = float(max_step_s)
-        self.use_numba = _use_numba() if use_numba is None else bool(use_numba)
+        self.use_numba = numba_wanted() if use_numba is None else bool(use_numba)
 
     def initial_state(self, first_inputs):
         """State adapted to the first sample of ``first_inputs`` (HeadInputs, (..., T>=1, 3))."""

@@ -15,7 +15,7 @@ travel; stamped with the odometry sample it answers (lock-step relies on that).
 
 The control law is the flight core's design (kinetosis_ros.flight.design.design_preset: PI/PID
 per decoupled channel at PM 60 deg and the preset's DRBs, Falb-Wolovich decoupling), stepped
-once per odometry sample (:class:`~kinetosis_ros.nodes.common.DiscreteACAH`, Tustin at
+once per odometry sample (:class:`~kinetosis_ros.flight.sampled.DiscreteACAH`, Tustin at
 ``rate_hz``).
 """
 from __future__ import annotations
@@ -23,24 +23,16 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+from rclpy.node import Node
 
+from kinetosis_ros.contract import (AXES, COMMAND_NAMES, CONTROL_NAMES, PRESET_NAMES,
+                                    TOPIC_COMMAND, TOPIC_CONTROLS, TOPIC_ODOM)
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.nodes.common import (CONTROL_NAMES, TOPIC_COMMAND, TOPIC_CONTROLS,
-                                        TOPIC_ODOM, DiscreteACAH, Node, declare, reliable_qos,
-                                        run_node)
-
-PRESETS = ("ads33", "new", "aggressive")
-COMMAND_NAMES = ("w", "phi", "theta", "psi")
-AXES = ("heave", "roll", "pitch", "yaw")
-
-
-def states_from_odometry(linear_flu, angular_flu, orientation_xyzw):
-    """Odometry (REP-103 FLU/ENU) -> FRD states u v w p q r phi theta psi (SI)."""
-    from kinetosis_ros.nodes.common import euler_from_quaternion_enu_flu_scalar
-
-    v, w = linear_flu, angular_flu
-    return np.array([v[0], -v[1], -v[2], w[0], -w[1], -w[2],
-                     *euler_from_quaternion_enu_flu_scalar(orientation_xyzw)])
+from kinetosis_ros.flight.sampled import DiscreteACAH
+from kinetosis_ros.models.frames import body_state_from_odometry_scalar
+from kinetosis_ros.nodes.lifecycle import run_node
+from kinetosis_ros.nodes.parameters import declare
+from kinetosis_ros.nodes.qos import reliable_qos
 
 
 class AcahController(Node):
@@ -48,7 +40,7 @@ class AcahController(Node):
 
     def __init__(self, **node_kwargs):
         super().__init__("acah_controller", **node_kwargs)
-        self.preset = declare(self, "preset", "new", "ACAH design: " + ", ".join(PRESETS))
+        self.preset = declare(self, "preset", "new", "ACAH design: " + ", ".join(PRESET_NAMES))
         rate = declare(self, "rate_hz", 100.0, "odometry (= control) rate the law is "
                        "discretised for, Hz", low=1.0, high=10000.0)
         depth = declare(self, "qos_depth", 1000, "queue depth", low=1, high=100000)
@@ -57,8 +49,8 @@ class AcahController(Node):
             overrides[name] = list(declare(
                 self, name, [float("nan")] * 4,
                 f"{name} per axis [heave, roll, pitch, yaw] ({unit}); NaN = the preset's"))
-        if self.preset not in PRESETS:
-            raise InputError(f"preset {self.preset!r}: use one of {', '.join(PRESETS)}")
+        if self.preset not in PRESET_NAMES:
+            raise InputError(f"preset {self.preset!r}: use one of {', '.join(PRESET_NAMES)}")
         from kinetosis_ros.flight.design import design_preset
 
         design = design_preset(self.preset)
@@ -113,7 +105,7 @@ class AcahController(Node):
             self.get_logger().warning(f"odometry stamp {stamp * 1e-9:.6f} s not after the last "
                                       "one; sample skipped (the law steps once per sample)")
             return
-        x = states_from_odometry(v_flu, w_flu, q)
+        x = body_state_from_odometry_scalar(v_flu, w_flu, q)
         if not np.all(np.isfinite(x)):
             self.get_logger().error(f"non-finite odometry at {stamp * 1e-9:.6f} s; skipped")
             return

@@ -29,37 +29,20 @@ from __future__ import annotations
 
 import sys
 import time
+from contextlib import ExitStack
 
+from rclpy.node import Node
+
+from kinetosis_ros.contract import CLOCK, TOPIC_CLOCK
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.nodes.common import Node, declare, run_node
+from kinetosis_ros.io.bags import open_bag, playback_schedule
+from kinetosis_ros.io.ros_messages import build_clock, message_class, rclpy_types
+from kinetosis_ros.nodes.lifecycle import run_node
+from kinetosis_ros.nodes.parameters import declare
+from kinetosis_ros.nodes.qos import reliable_qos
 
-NS = 1_000_000_000
-
-
-def playback_schedule(bag, topics, rate=1.0, start_offset_s=0.0):
-    """Yield ``(due_s, topic, msgtype, cdr_bytes, log_ns)`` in bag order (ROS-free).
-
-    ``due_s`` is the wall-clock offset from the start of playback at which the message is due.
-    """
-    if not rate > 0:
-        raise InputError(f"rate must be positive, got {rate}")
-    start_offset_ns = int(round(start_offset_s * NS))
-    first_ns = None
-    convert = not bag.is_cdr
-    store = None
-    if convert:
-        from kinetosis_ros.io.ros_messages import default_typestore
-
-        store = default_typestore()
-    for topic, log_ns, raw in bag.raw_messages(topics):
-        if first_ns is None:
-            first_ns = log_ns
-        rel = log_ns - first_ns - start_offset_ns
-        if rel < 0:
-            continue
-        msgtype = bag.topics[topic].msgtype
-        data = bytes(store.ros1_to_cdr(raw, msgtype)) if convert else bytes(raw)
-        yield rel / NS / rate, topic, msgtype, data, log_ns
+TICK_S = 0.001
+"""Period of the playback timer (steady clock), s: a message goes out at most this late."""
 
 
 class BagPlayer(Node):
@@ -83,70 +66,77 @@ class BagPlayer(Node):
                                  high=100000)
         if not self.bag_path:
             raise InputError("parameter 'bag' is required (-p bag:=PATH)")
+        from rclpy.clock import Clock, ClockType
+
+        self.types = rclpy_types()
         self.publishers_by_topic = {}
-        self.clock_pub = None
+        self.clock_pub = (self.create_publisher(message_class(CLOCK), TOPIC_CLOCK,
+                                                reliable_qos(self.qos_depth))
+                          if self.publish_clock else None)
         self.played = 0
+        self.finished = False
+        self._bag = ExitStack()
+        self._start_pass()      # opens the bag: a bad path or topic fails the start (exit 2)
+        self._wait_deadline = (time.monotonic() + self.wait_timeout_s
+                               if self.wait_for_subscribers else None)
+        # A steady-clock timer: the player owns the bag time, so it must not wait on /clock.
+        self.create_timer(TICK_S, self.on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _publisher(self, topic, msgtype):
         pub = self.publishers_by_topic.get(topic)
         if pub is None:
-            from kinetosis_ros.nodes.common import message_class, reliable_qos
-
             pub = self.create_publisher(message_class(msgtype), topic, reliable_qos(self.qos_depth))
             self.publishers_by_topic[topic] = pub
         return pub
 
-    def _wait_for_subscribers(self):
-        deadline = time.monotonic() + self.wait_timeout_s
-        while time.monotonic() < deadline:
-            pubs = [*self.publishers_by_topic.values(), *([self.clock_pub] if self.clock_pub else [])]
-            if all(p.get_subscription_count() >= self.wait_for_subscribers for p in pubs):
-                return True
-            time.sleep(0.02)
-        self.get_logger().warning("not every topic has its subscribers; playing anyway")
-        return False
+    def _start_pass(self):
+        """(Re)open the bag and start its schedule from the beginning."""
+        self._bag.close()
+        bag = self._bag.enter_context(open_bag(self.bag_path))
+        topics = self.topics or [t for t in bag.topics if t != TOPIC_CLOCK]
+        for topic in topics:
+            if topic not in bag.topics:
+                raise InputError(f"{self.bag_path}: no topic {topic} "
+                                 f"(bag has {', '.join(sorted(bag.topics))})")
+            self._publisher(topic, bag.topics[topic].msgtype)
+        self._schedule = playback_schedule(bag, topics, self.rate, self.start_offset_s)
+        self._next = next(self._schedule, None)
+        self._start = None
+        self._last_clock = None
 
-    def play(self, should_stop=lambda: False):
-        """Play the bag (once, or forever with ``loop``); returns the number of messages."""
-        from kinetosis_ros.io.bags import open_bag
-        from kinetosis_ros.io.ros_messages import build_clock, rclpy_types
+    def _subscribers_ready(self):
+        pubs = [*self.publishers_by_topic.values(), *([self.clock_pub] if self.clock_pub else [])]
+        return all(p.get_subscription_count() >= self.wait_for_subscribers for p in pubs)
 
-        types = rclpy_types()
-        if self.publish_clock:
-            from rosgraph_msgs.msg import Clock
-
-            from kinetosis_ros.nodes.common import reliable_qos
-
-            self.clock_pub = self.create_publisher(Clock, "/clock", reliable_qos(self.qos_depth))
-        first_pass = True
-        while True:
-            with open_bag(self.bag_path) as bag:
-                topics = self.topics or [t for t in bag.topics if t != "/clock"]
-                for topic in topics:
-                    if topic not in bag.topics:
-                        raise InputError(f"{self.bag_path}: no topic {topic} "
-                                         f"(bag has {', '.join(sorted(bag.topics))})")
-                    self._publisher(topic, bag.topics[topic].msgtype)
-                if first_pass and self.wait_for_subscribers:
-                    self._wait_for_subscribers()
-                first_pass = False
-                start = time.monotonic()
-                last_clock = None
-                for due, topic, _, data, log_ns in playback_schedule(
-                        bag, topics, self.rate, self.start_offset_s):
-                    delay = start + due - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)
-                    if should_stop():
-                        return self.played
-                    if self.clock_pub is not None and (last_clock is None or log_ns > last_clock):
-                        self.clock_pub.publish(build_clock(types, log_ns))
-                        last_clock = log_ns
-                    self.publishers_by_topic[topic].publish(data)
-                    self.played += 1
-            if not self.loop:
-                return self.played
-
+    def on_tick(self):
+        """Publish every message that is due (after the subscribers are there, first pass)."""
+        if self.finished:
+            return
+        if self._wait_deadline is not None:
+            ready = self._subscribers_ready()
+            if not ready and time.monotonic() < self._wait_deadline:
+                return
+            if not ready:
+                self.get_logger().warning("not every topic has its subscribers; playing anyway")
+            self._wait_deadline = None
+        if self._start is None:
+            self._start = time.monotonic()
+        now = time.monotonic() - self._start
+        while self._next is not None and self._next[0] <= now:
+            _, topic, _, data, log_ns = self._next
+            if self.clock_pub is not None and (self._last_clock is None
+                                               or log_ns > self._last_clock):
+                self.clock_pub.publish(build_clock(self.types, log_ns))
+                self._last_clock = log_ns
+            self.publishers_by_topic[topic].publish(data)
+            self.played += 1
+            self._next = next(self._schedule, None)
+        if self._next is None:
+            if self.loop:
+                self._start_pass()
+            else:
+                self.finished = True
+                self.get_logger().info(f"played {self.played} messages")
 
     def wait_for_acks(self, timeout_s=5.0):
         """Let reliable subscribers receive the last messages before the publishers go away."""
@@ -156,17 +146,18 @@ class BagPlayer(Node):
             if pub is not None:
                 pub.wait_for_all_acked(Duration(seconds=timeout_s))
 
+    def close(self):
+        self._bag.close()
 
-def _play(node):
-    import rclpy
 
-    node.play(should_stop=lambda: not rclpy.ok())
-    node.wait_for_acks()
-    return 0
+def wait_for_acks_when_finished(node, lifecycle):
+    if node.finished:
+        node.wait_for_acks()
 
 
 def main(args=None):
-    return run_node(BagPlayer, args, run=_play)
+    return run_node(BagPlayer, args, stop=lambda node: node.finished,
+                    drain=wait_for_acks_when_finished)
 
 
 if __name__ == "__main__":

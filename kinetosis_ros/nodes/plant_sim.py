@@ -21,7 +21,8 @@ Timing (parameter ``lockstep``):
 The physics is the flight core (kinetosis_ros.flight): Westland Lynx hover model, sampled with a
 zero-order hold, plus the CETI control-equivalent turbulence added to the plant input -- the
 same realisation per seed as ``kinetosis study`` draws
-(:class:`~kinetosis_ros.nodes.common.HoverSimulation`, :class:`~.common.StudyTurbulence`).
+(:class:`~kinetosis_ros.flight.sampled.HoverSimulation`,
+:class:`~kinetosis_ros.flight.sampled.StudyTurbulence`).
 """
 from __future__ import annotations
 
@@ -29,14 +30,19 @@ import sys
 import time
 
 import numpy as np
+from rclpy.node import Node
 
+from kinetosis_ros.contract import (CONTROL_NAMES, FRAME_BODY, FRAME_WORLD, STANDARD_GRAVITY_MPS2,
+                                    TOPIC_ACCEL, TOPIC_CLOCK, TOPIC_CONTROLS, TOPIC_IMU,
+                                    TOPIC_ODOM, TURBULENCE_LEVELS)
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.nodes.common import (CONTROL_NAMES, FRAME_BODY, FRAME_WORLD, TOPIC_ACCEL,
-                                        TOPIC_CLOCK, TOPIC_CONTROLS, TOPIC_IMU, TOPIC_ODOM,
-                                        STANDARD_GRAVITY, TURBULENCE_LEVELS, HoverSimulation,
-                                        Node, declare, imu_from_body_state_scalar,
-                                        quaternion_enu_flu_from_euler_scalar, reliable_qos,
-                                        rotation_enu_flu_scalar, run_node)
+from kinetosis_ros.flight.sampled import HoverSimulation
+from kinetosis_ros.models.frames import (imu_from_body_state_scalar,
+                                         quaternion_enu_flu_from_euler_scalar,
+                                         rotation_enu_flu_scalar)
+from kinetosis_ros.nodes.lifecycle import run_node
+from kinetosis_ros.nodes.parameters import declare
+from kinetosis_ros.nodes.qos import reliable_qos
 
 
 def _parse_wait(entries):
@@ -135,7 +141,6 @@ class PlantSim(Node):
             f"turbulence {self.turbulence} x{scale:g}, seed {self.seed}, "
             f"duration {self.duration_s:g} s")
 
-    # -- turbulence ---------------------------------------------------------------------------
     # -- one sample ---------------------------------------------------------------------------
     def publish_state(self, t_ns):
         """Odometry of x_k (does not depend on u_k)."""
@@ -153,7 +158,7 @@ class PlantSim(Node):
         """IMU and acceleration of sample k with input u_k, then x_{k+1}."""
         x = self.sim.x
         xdot = self.sim.derivatives(self.u)
-        s_flu, w_flu, q = imu_from_body_state_scalar(x, xdot, STANDARD_GRAVITY)
+        s_flu, w_flu, q = imu_from_body_state_scalar(x, xdot, STANDARD_GRAVITY_MPS2)
         imu = self._msg_imu
         _set_stamp(imu.header.stamp, t_ns)
         _set_xyzw(imu.orientation, q)
@@ -177,6 +182,11 @@ class PlantSim(Node):
             self.fail(f"plant state diverged at sample {self.k}")
         if self.n_samples and self.k >= self.n_samples:
             self.finish()
+
+    @property
+    def exit_code(self):
+        """1 when the simulation failed (diverged, lock-step input missing), else 0."""
+        return 1 if self.failed else 0
 
     def stamp_ns(self, k):
         return self.t0_ns + k * self.dt_ns
@@ -271,22 +281,15 @@ class PlantSim(Node):
             pub.wait_for_all_acked(Duration(seconds=timeout_s))
 
 
-def run_until_done(node):
-    """Spin until the simulated duration is reached (or the node failed); the exit code."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    while rclpy.ok() and not node.done:
-        executor.spin_once(timeout_sec=0.1)
+def wait_delivered_when_done(node, lifecycle):
+    """Drain: once the duration is reached, the last samples reach the reliable subscribers
+    before the publishers go away (not after Ctrl-C: then nobody waits for them)."""
     if node.done:
         node.wait_delivered()
-    return 1 if node.failed else 0
 
 
 def main(args=None):
-    return run_node(PlantSim, args, run=run_until_done)
+    return run_node(PlantSim, args, stop=lambda node: node.done, drain=wait_delivered_when_done)
 
 
 if __name__ == "__main__":

@@ -7,21 +7,21 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from kinetosis_ros.contract import PRESET_NAMES
 from kinetosis_ros.flight.acah import Gains
-from kinetosis_ros.flight.design import PRESETS, design_preset
+from kinetosis_ros.flight.design import design_preset
 from kinetosis_ros.flight.plant import westland_lynx_hover
+from kinetosis_ros.flight.sampled import (DiscreteACAH, DiscretePlant, StudyTurbulence,
+                                          simulate_loop)
 from kinetosis_ros.models.frames import imu_from_body_states
 from kinetosis_ros.models.pipeline import fmss_from_imu
-from kinetosis_ros.nodes.acah_controller import states_from_odometry
-from kinetosis_ros.nodes.common import (DiscreteACAH, DiscretePlant, StudyTurbulence,
-                                        cdr_header_stamp_ns, simulate_loop)
 
 DT = 0.01
 
 
 @pytest.fixture(scope="module")
 def designs():
-    return {p: design_preset(p) for p in PRESETS}
+    return {p: design_preset(p) for p in PRESET_NAMES}
 
 
 def test_discrete_plant_is_scipy_zoh():
@@ -43,16 +43,6 @@ def test_discrete_pi_is_trapezoidal_integral(designs):
         u = law.step(x, e)  # x = 0: y = 0, e = r
     v_expected = 2.0 * e + 0.5 * e * (49 + 0.5) * DT
     np.testing.assert_allclose(u, law.M_d @ v_expected, rtol=1e-12)
-
-
-def test_odometry_round_trip_gives_frd_states():
-    """FRD states -> (FLU twist, ENU quaternion) -> states_from_odometry is the identity."""
-    from kinetosis_ros.models.frames import head_from_body, quaternion_enu_flu_from_euler
-
-    x = np.array([1.0, -0.5, 0.2, 0.1, -0.05, 0.02, 0.3, -0.2, 1.0])
-    q = quaternion_enu_flu_from_euler(x[6], x[7], x[8])
-    np.testing.assert_allclose(states_from_odometry(head_from_body(x[:3]), head_from_body(x[3:6]),
-                                                    q), x, atol=1e-12)
 
 
 def test_study_turbulence_starts_from_trim_and_has_ceti_rms():
@@ -79,9 +69,9 @@ def test_sampled_loop_fmss_within_1pct_of_core_study(designs, preset):
 
     duration, seed = 60.0, 1
     ceti = ceti_table(designs[preset].plant, "medium")
-    core = study.simulate_fmss([designs[p] for p in PRESETS], ceti, duration_s=duration,
+    core = study.simulate_fmss([designs[p] for p in PRESET_NAMES], ceti, duration_s=duration,
                                seeds=(seed,), dt_s=DT, linear=True)
-    i = PRESETS.index(preset)
+    i = PRESET_NAMES.index(preset)
     states, derivs = simulate_loop(designs[preset], int(round(duration / DT)) + 1, DT, "medium",
                                    seed)
     s, w, q = imu_from_body_states(states, derivs)
@@ -92,15 +82,9 @@ def test_sampled_loop_fmss_within_1pct_of_core_study(designs, preset):
     assert np.degrees(np.abs(states[:, 6:8]).max()) < 45.0
 
 
-def test_cdr_header_stamp_reads_both_byte_orders():
-    little = bytes([0, 1, 0, 0]) + (7).to_bytes(4, "little") + (9).to_bytes(4, "little")
-    big = bytes([0, 0, 0, 0]) + (7).to_bytes(4, "big") + (9).to_bytes(4, "big")
-    assert cdr_header_stamp_ns(little) == cdr_header_stamp_ns(big) == 7_000_000_009
-
-
 def test_attitude_command_is_held_without_steady_state_error(designs):
     """ACAH with PI: a 3 deg pitch command (no turbulence) is reached; the others stay at 0."""
-    from kinetosis_ros.nodes.common import HoverSimulation
+    from kinetosis_ros.flight.sampled import HoverSimulation
 
     design = designs["new"]
     sim = HoverSimulation(design.plant, DT, "none")
@@ -110,28 +94,3 @@ def test_attitude_command_is_held_without_steady_state_error(designs):
         u = law.step(sim.x, r)
         sim.advance(u)
     np.testing.assert_allclose(sim.x[[2, 6, 7, 8]], r, atol=np.radians(0.02))
-
-
-def test_scalar_frame_conversions_equal_frames_module():
-    """The nodes' one-sample conversions equal models.frames' vectorised ones (1e-12)."""
-    from kinetosis_ros.models.frames import (euler_from_quaternion_enu_flu,
-                                             quaternion_enu_flu_from_euler,
-                                             rotation_matrix_from_quaternion)
-    from kinetosis_ros.nodes.common import (euler_from_quaternion_enu_flu_scalar,
-                                            imu_from_body_state_scalar,
-                                            quaternion_enu_flu_from_euler_scalar,
-                                            rotation_enu_flu_scalar)
-
-    rng = np.random.default_rng(8)
-    for _ in range(200):
-        x = rng.normal(size=9) * [3, 3, 1, 0.5, 0.5, 0.5, 0.8, 0.6, 3]
-        xdot = rng.normal(size=9)
-        q_ref = quaternion_enu_flu_from_euler(x[6], x[7], x[8])
-        q = quaternion_enu_flu_from_euler_scalar(x[6], x[7], x[8])
-        np.testing.assert_allclose(q, q_ref, atol=1e-12)
-        np.testing.assert_allclose(rotation_enu_flu_scalar(q), rotation_matrix_from_quaternion(q_ref),
-                                   atol=1e-12)
-        np.testing.assert_allclose(euler_from_quaternion_enu_flu_scalar(q),
-                                   euler_from_quaternion_enu_flu(q_ref), atol=1e-9)
-        for got, ref in zip(imu_from_body_state_scalar(x, xdot), imu_from_body_states(x, xdot)):
-            np.testing.assert_allclose(got, ref, atol=1e-12)

@@ -1,0 +1,216 @@
+"""The hover loop sampled in time: plant, turbulence and ACAH law one sample at a time.
+
+``kinetosis_ros.flight.study`` simulates the closed loop exactly (Van Loan) in batches; the ROS
+nodes (``plant_sim``, ``acah_controller``) step it one sample per message.  These classes are
+that sampled loop, ROS-free: :class:`HoverSimulation` (zero-order-hold plant + the study's CETI
+turbulence realisation), :class:`DiscreteACAH` (Tustin-discretised control law) and
+:func:`simulate_loop` (both in one process, for tests and for comparing with the study).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from kinetosis_ros.contract import AXES, TURBULENCE_LEVELS
+from kinetosis_ros.errors import InputError
+from kinetosis_ros.flight import study
+from kinetosis_ros.flight.turbulence import ceti_table
+
+
+class DiscretePlant:
+    """The hover plant sampled with a zero-order hold: ``x[k+1] = Ad x[k] + Bd (u[k] + d[k])``.
+
+    Parameters
+    ----------
+    plant : kinetosis_ros.flight.plant.HoverPlant
+        ``x' = A x + B u``; states u v w p q r phi theta psi (FRD, SI), controls in %.
+    dt_s : float
+        Sample interval, s.
+
+    Notes
+    -----
+    ``Ad = e^(A dt)``, ``Bd = int_0^dt e^(A s) ds B`` from the exponential of the augmented
+    matrix ``[[A, B], [0, 0]] dt`` (exact for inputs held over the interval).
+    """
+
+    def __init__(self, plant, dt_s):
+        self.plant = plant
+        self.dt_s = float(dt_s)
+        n, m = plant.B.shape
+        aug = np.zeros((n + m, n + m))
+        aug[:n, :n], aug[:n, n:] = plant.A, plant.B
+        phi = scipy.linalg.expm(aug * self.dt_s)
+        self.Ad, self.Bd = phi[:n, :n], phi[:n, n:]
+
+    def derivatives(self, x, u_total):
+        """``A x + B u`` (state derivatives at the sample, for accelerations and the IMU)."""
+        return self.plant.derivatives(x, u_total)
+
+    def step(self, x, u_total):
+        return self.Ad @ x + self.Bd @ u_total
+
+
+class StudyTurbulence:
+    """The CETI turbulence of the flight core's closed-loop study, one sample at a time.
+
+    ``kinetosis_ros.flight.study.simulate_fmss`` integrates the CETI gust filters exactly
+    (Van Loan) inside the closed loop, starting from trim (gusts 0 at t = 0), with the gust
+    noise of a seed from its own stream (``study.gust_generator``), whatever the designs and
+    chunks.  This class draws the same stream through the study's own discretisation, so a
+    plant driven by it sees the study's turbulence realisation for a seed, for as long as it
+    runs.
+
+    Parameters
+    ----------
+    plant : HoverPlant
+    level : str
+        ``none``, ``light``, ``medium``, ``heavy``.
+    dt_s : float
+    seed : int
+    scale : float
+        Factor on the CETI gains.
+    chunk_s : float
+        How much turbulence is drawn at a time, s (the realisation does not depend on it).
+    """
+
+    def __init__(self, plant, level, dt_s, seed, scale=1.0, chunk_s=60.0):
+        if level not in TURBULENCE_LEVELS:
+            raise InputError(f"turbulence {level!r}: use one of {', '.join(TURBULENCE_LEVELS)}")
+        self.off = level == "none" or scale == 0
+        self.k = 0
+        if self.off:
+            return
+
+        A_g, G_g, self._C = ceti_table(plant, level, scale).state_space()
+        self._Phi, self._S_t = study.gust_discretization(A_g, G_g, dt_s)
+        self._gust_increments = study.gust_increments
+        self._rng = study.gust_generator(seed)
+        self._chunk = max(1, int(round(chunk_s / dt_s)))
+        self._g = np.zeros(self._Phi.shape[0])
+        self._buffer = [self._C @ self._g]   # d_0 = 0: the study starts from trim
+
+    def _extend(self):
+        W = self._gust_increments(self._S_t, self._rng, self._chunk)
+        for w in W:
+            self._g = self._Phi @ self._g + w
+            self._buffer.append(self._C @ self._g)
+
+    def peek(self, ahead=0):
+        """d_{k+ahead} (4,) in %, without advancing."""
+        if self.off:
+            return np.zeros(4)
+        while len(self._buffer) <= ahead:
+            self._extend()
+        return self._buffer[ahead]
+
+    def advance(self):
+        """Move on to the next sample."""
+        self.k += 1
+        if not self.off:
+            if len(self._buffer) < 2:
+                self._extend()
+            self._buffer.pop(0)
+
+
+class HoverSimulation:
+    """The plant side of the sampled loop: hover model + the study's CETI turbulence.
+
+    Per sample ``k``: :meth:`derivatives` gives ``x'_k = A x_k + B (u_k + d_k)`` (for the IMU
+    and accelerations); :meth:`advance` moves to ``x_k+1`` holding ``u_k`` and the gusts' mean
+    ``(d_k + d_k+1)/2`` over the step (the study integrates the gusts exactly; holding their
+    mean halves the error of holding ``d_k``).
+
+    Parameters
+    ----------
+    plant : HoverPlant
+    dt_s : float
+    turbulence : str
+        ``none``, ``light``, ``medium``, ``heavy``.
+    seed : int
+    scale : float
+        Factor on the CETI gains.
+    x0 : array (9,), optional
+        Initial perturbation state (default trim).
+    """
+
+    def __init__(self, plant, dt_s, turbulence="medium", seed=1, scale=1.0, x0=None):
+        self.discrete = DiscretePlant(plant, dt_s)
+        self.turbulence = StudyTurbulence(plant, turbulence, dt_s, seed, scale)
+        self.x = np.zeros(plant.n_states) if x0 is None else np.asarray(x0, float).copy()
+        self.k = 0
+
+    @property
+    def dt_s(self):
+        return self.discrete.dt_s
+
+    def derivatives(self, u):
+        return self.discrete.derivatives(self.x, u + self.turbulence.peek(0))
+
+    def advance(self, u):
+        d_mean = 0.5 * (self.turbulence.peek(0) + self.turbulence.peek(1))
+        self.x = self.discrete.step(self.x, u + d_mean)
+        self.turbulence.advance()
+        self.k += 1
+        return self.x
+
+
+def simulate_loop(design, n_samples, dt_s, turbulence="medium", seed=1, scale=1.0):
+    """The lock-step loop of plant_sim and acah_controller, in one process (no ROS).
+
+    Returns states and state derivatives (n_samples, 9): what the graph publishes as Odometry /
+    Imu, for tests and for comparing with the flight core's study.
+    """
+    sim = HoverSimulation(design.plant, dt_s, turbulence, seed, scale)
+    law = DiscreteACAH(design, dt_s)
+    states = np.empty((n_samples, sim.x.size))
+    derivs = np.empty_like(states)
+    for k in range(n_samples):
+        u = law.step(sim.x, np.zeros(4))
+        states[k], derivs[k] = sim.x, sim.derivatives(u)
+        sim.advance(u)
+    return states, derivs
+
+
+class DiscreteACAH:
+    """ACAH control law of one design, discretised for a sampled loop.
+
+    ``e = r - y``, ``y = (w, phi, theta, psi) = C x``; per channel ``v_i = K_i(z) e_i`` with the
+    design's PI/PID ``K_i(s)`` mapped by the bilinear (Tustin) transform; plant input
+    ``u = M_d v + K_d x`` (Falb-Wolovich decoupling), controls in % of travel.
+
+    Parameters
+    ----------
+    design : kinetosis_ros.flight.design.ACAHDesign
+    dt_s : float
+    gains : dict, optional
+        Per axis (heave, roll, pitch, yaw) gains overriding the design's.
+    """
+
+    def __init__(self, design, dt_s, gains=None):
+        self.design = design
+        self.dt_s = float(dt_s)
+        self.gains = dict(design.gains)
+        self.gains.update(gains or {})
+        blocks = []
+        for axis in AXES:
+            num, den = self.gains[axis].numerator_denominator()
+            numd, dend, _ = scipy.signal.cont2discrete((num, den), self.dt_s, method="bilinear")
+            blocks.append(scipy.signal.tf2ss(np.ravel(numd), np.ravel(dend)))
+        self.Ac = scipy.linalg.block_diag(*[b[0] for b in blocks])
+        self.Bc = scipy.linalg.block_diag(*[b[1] for b in blocks])
+        self.Cc = scipy.linalg.block_diag(*[b[2] for b in blocks])
+        self.Dc = scipy.linalg.block_diag(*[b[3] for b in blocks])
+        dec = design.decoupling
+        self.C, self.M_d, self.K_d = dec.C, dec.M_d, dec.K_d
+        self.z = np.zeros(self.Ac.shape[0])
+
+    def reset(self):
+        self.z[:] = 0.0
+
+    def step(self, x, r):
+        """Controls (4,) in % for states ``x`` (9,) and command ``r`` (4,) = (w, phi, theta, psi)."""
+        e = r - self.C @ x
+        v = self.Cc @ self.z + self.Dc @ e
+        self.z = self.Ac @ self.z + self.Bc @ e
+        return self.M_d @ v + self.K_d @ x

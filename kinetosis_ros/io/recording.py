@@ -1,0 +1,193 @@
+"""Writing rosbag2 bags that survive a crash, and repairing the ones a killed writer left.
+
+:class:`BagWriter` writes rosbag2 (format version 9, MCAP storage, ROS 2 Jazzy types) through
+``rosbags``, so ``rosbags``, the ``mcap`` tooling and ``ros2 bag info`` read it.  It closes the
+pending MCAP chunk and flushes the file whenever asked (the recorder node does it every
+``flush_period_s``) and whenever the chunk exceeds ``chunk_bytes``: a killed writer (SIGKILL,
+power loss) leaves a file whose complete chunks hold everything up to the last flush; only the
+summary section and metadata.yaml are missing.  :func:`repair_bag` rebuilds both from the
+readable records (read by :class:`kinetosis_ros.io.bags.McapRecords`, the same scan the bag
+reader falls back to).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+from kinetosis_ros.errors import InputError
+from kinetosis_ros.io.bags import scan_mcap
+from kinetosis_ros.io.ros_messages import default_typestore, jazzy_typestore
+
+TYPESTORE_NAME = "ROS2_JAZZY"
+"""The message definitions a bag is written with (io.ros_messages.default_typestore)."""
+
+
+class BagWriter:
+    """rosbag2 (MCAP) writer that keeps what it wrote readable if the process dies.
+
+    Parameters
+    ----------
+    path : path-like
+        Bag directory to create (must not exist).
+    chunk_bytes : int
+        Close the pending MCAP chunk when it grows beyond this size (bytes).
+    typestore : rosbags Typestore, optional
+        Message definitions (default: ROS 2 Jazzy).
+    compression : str
+        ``none`` or ``zstd`` (compressed MCAP chunks).
+    """
+
+    def __init__(self, path, chunk_bytes=256 * 1024, typestore=None, compression="none"):
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+        self.path = Path(path)
+        if self.path.exists():
+            raise InputError(f"bag directory {self.path} exists already (not overwriting)")
+        self.typestore = typestore or default_typestore()
+        self.chunk_bytes = int(chunk_bytes)
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compression == "zstd":
+            # MCAP chunk compression: every reader of MCAP (rosbags, mcap, ros2 bag) handles it.
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        elif compression != "none":
+            raise InputError(f"compression {compression!r}: use 'none' or 'zstd'")
+        self._writer.open()
+        self._connections = {}
+        self.counts = {}
+
+    @property
+    def mcap_path(self):
+        return self.path / f"{self.path.name}.mcap"
+
+    def has_type(self, msgtype):
+        return msgtype in self.typestore.fielddefs
+
+    def add_topic(self, topic, msgtype, offered_qos_profiles=()):
+        """Register ``topic`` of ROS type ``msgtype`` (e.g. ``sensor_msgs/msg/Imu``)."""
+        if topic in self._connections:
+            return
+        if not self.has_type(msgtype):
+            raise InputError(f"topic {topic}: message type {msgtype} unknown to the "
+                             f"{TYPESTORE_NAME} typestore, cannot record it")
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, typestore=self.typestore,
+            offered_qos_profiles=list(offered_qos_profiles))
+        self.counts[topic] = 0
+
+    def write(self, topic, t_ns, data):
+        """Append one CDR-serialised message with log time ``t_ns`` (ns)."""
+        self._writer.write(self._connections[topic], int(t_ns), bytes(data))
+        self.counts[topic] += 1
+        if self._writer.storage.chunk.bio.tell() > self.chunk_bytes:
+            self.flush()
+
+    def flush(self):
+        """Close the pending chunk (if it holds messages) and push the file to the OS."""
+        storage = self._writer.storage
+        if storage is None:
+            return
+        if storage.chunk.msgs:
+            storage.close_chunk()
+        storage.bio.flush()
+        os.fsync(storage.bio.fileno())
+
+    def close(self):
+        """Write the MCAP summary and metadata.yaml."""
+        if self._writer.storage is not None:
+            self._writer.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Repair of a bag whose recorder was killed
+# ---------------------------------------------------------------------------------------------
+def bag_is_readable(path):
+    """True when rosbags opens the bag directory and iterates all its messages."""
+    from rosbags.highlevel import AnyReader
+
+    try:
+        with AnyReader([Path(path)]) as reader:
+            for _ in reader.messages():
+                pass
+    except Exception:  # noqa: BLE001 - any failure means "needs repair"
+        return False
+    return True
+
+
+def repair_bag(path):
+    """Make a bag left by a killed recorder readable again (MCAP summary + metadata.yaml).
+
+    Every complete record of the ``.mcap`` file is kept; a partly written trailing chunk is
+    dropped.  The original file is kept as ``<name>.mcap.orig``.
+
+    Parameters
+    ----------
+    path : path-like
+        The bag directory.
+
+    Returns
+    -------
+    dict
+        ``{"repaired": bool, "messages": int, "topics": {topic: count}, "truncated": bool}``
+
+    Raises
+    ------
+    InputError
+        No .mcap file, or nothing readable in it.
+    """
+    path = Path(path)
+    mcaps = sorted(path.glob("*.mcap"))
+    if not mcaps:
+        raise InputError(f"{path}: no .mcap file to repair")
+    if (path / "metadata.yaml").exists() and bag_is_readable(path):
+        return {"repaired": False, "messages": None, "topics": None, "truncated": False}
+    src = mcaps[0]
+    records, messages = scan_mcap(src)
+    schemas, channels, truncated = records.schemas, records.channels, records.truncated
+    if not channels:
+        raise InputError(f"{src}: no readable channel in the MCAP file")
+    tmp = path.with_name(path.name + ".repair-tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    typestore = jazzy_typestore()   # a copy of its own: the bag's own types get registered
+    writer = BagWriter(tmp, chunk_bytes=1 << 20, typestore=typestore)
+    topic_of = {}
+    for cid, channel in channels.items():
+        schema = schemas.get(channel.schema_id)
+        msgtype = schema.name if schema is not None else None
+        if msgtype is None:
+            continue
+        if not writer.has_type(msgtype) and schema.data:
+            from rosbags.typesys import get_types_from_msg
+
+            typestore.register(get_types_from_msg(schema.data.decode(), msgtype))
+        writer.add_topic(channel.topic, msgtype)
+        topic_of[cid] = channel.topic
+    messages.sort(key=lambda m: m[1])
+    for cid, t_ns, data in messages:
+        if cid in topic_of:
+            writer.write(topic_of[cid], t_ns, data)
+    writer.close()
+    counts = dict(writer.counts)
+    os.replace(src, src.with_name(src.name + ".orig"))
+    os.replace(writer.mcap_path, path / src.name)
+    meta = (tmp / "metadata.yaml").read_text().replace(writer.mcap_path.name, src.name)
+    (path / "metadata.yaml").write_text(meta)
+    shutil.rmtree(tmp)
+    return {"repaired": True, "messages": sum(counts.values()), "topics": counts,
+            "truncated": truncated}
+
+
+def rosbags_qos(profile):
+    """rclpy QoSProfile -> rosbags Qos (for metadata.yaml offered_qos_profiles)."""
+    from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
+                                    QosReliability, QosTime)
+
+    def t(duration):
+        ns = getattr(duration, "nanoseconds", 0)
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    return Qos(QosHistory(int(profile.history)), int(profile.depth),
+               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
+               t(profile.deadline), t(profile.lifespan), QosLiveliness(int(profile.liveliness)),
+               t(profile.liveliness_lease_duration), bool(profile.avoid_ros_namespace_conventions))

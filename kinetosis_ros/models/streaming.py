@@ -1,0 +1,237 @@
+"""Streaming kinetosis estimation, one IMU sample at a time (ROS-free core of the estimator).
+
+:class:`StreamingEstimator` validates samples (non-finite values, bad orientation, stamp order:
+:mod:`kinetosis_ros.models.intervals` classifies every interval), bridges short gaps by holding
+the last sample, restarts the models after a time jump, and runs accepted samples through the
+models chunk by chunk with their state passed on -- one sample through the compiled
+:class:`~kinetosis_ros.models.online.OneSampleStep` on the hot path.  Every event is counted
+(``counts``) for the node's diagnostics.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from kinetosis_ros.contract import MODEL_NAMES
+from kinetosis_ros.models.frames import head_inputs_from_imu
+from kinetosis_ros.models.online import OneSampleStep
+from kinetosis_ros.models.parameters import SVCParams
+from kinetosis_ros.models.pipeline import make_model
+from kinetosis_ros.models.severity import hill
+
+N_RATE_ESTIMATE = 10
+"""Intervals whose median fixes the nominal sample interval when ``sample_rate_hz`` is 0."""
+
+
+class StreamingEstimator:
+    """Sample validation, gap handling and chunked streaming of the models (ROS-free).
+
+    Parameters
+    ----------
+    models : sequence of str
+        Model names (``nonlinear``, ``linear``).
+    sample_rate_hz : float
+        Nominal input rate; 0 estimates it from the first :data:`N_RATE_ESTIMATE` intervals.
+    max_gap_s : float
+        Longest stretch of missing samples that is bridged by holding the last sample, s.
+    params : SVCParams, optional
+    """
+
+    def __init__(self, models=MODEL_NAMES, sample_rate_hz=0.0, max_gap_s=1.0, params=None,
+                 fast=True):
+        self.params = params or SVCParams()
+        self.model_names = tuple(models)
+        self.models = {m: make_model(m, self.params) for m in self.model_names}
+        self.dt_s = 1.0 / sample_rate_hz if sample_rate_hz > 0 else None
+        self.max_gap_s = float(max_gap_s)
+        self.counts = dict(samples=0, processed=0, filled=0, gaps=0, non_finite=0,
+                           bad_orientation=0, malformed=0, out_of_order=0, repeated=0,
+                           time_jumps=0, restarts=0)
+        self.max_interval_s = 0.0
+        self._pending = []          # (stamp_ns, s, w, q) accepted, not yet run through the models
+        self._startup = []          # samples held back until the nominal rate is known
+        self._last_stamp_ns = None
+        self._last_sample = None
+        self.states = {m: None for m in self.model_names}
+        self.last = {m: None for m in self.model_names}   # (stamp_ns, conflict (3,), fmss, drive)
+        self.use_fast = bool(fast)
+        self._fast = None
+
+    def warm_up(self):
+        """Run the models once on a level-hover sample and discard the result.
+
+        The first call compiles (or loads from numba's cache) the kernel and designs the
+        discrete filters; doing it at start keeps the first real samples fast.
+        """
+        s = np.array([[0.0, 0.0, self.params.g_mps2]] * 2)
+        w = np.zeros((2, 3))
+        q = np.array([[0.0, 0.0, 0.0, 1.0]] * 2)
+        inputs = head_inputs_from_imu(s, w, q, g=self.params.g_mps2)
+        states = {}
+        for name, model in self.models.items():
+            result = model.simulate(inputs.take(slice(0, 1)), self.dt_s or 0.01)
+            states[name] = model.simulate(inputs.take(slice(1, 2)), self.dt_s or 0.01,
+                                          result.state).state
+        # The one-sample step too: its compiled kernel loads (or compiles) on the first call.
+        step = OneSampleStep(self.params, self.dt_s or 0.01, self.model_names,
+                             self.models.get("nonlinear"))
+        if self.use_fast and step.usable(states):
+            step.step(s[0], w[0], q[0], states)
+            if self.dt_s is not None:
+                self._fast = step
+
+    # -- acceptance ---------------------------------------------------------------------------
+    def push(self, stamp_ns, specific_force_flu, angular_velocity_flu, orientation_xyzw):
+        """Accept one IMU sample (sequences of 3, 3, 4 floats: FLU m/s^2, FLU rad/s, xyzw);
+        returns the name of the problem if it was dropped, else None."""
+        self.counts["samples"] += 1
+        # Scalar checks on a tuple: for 10 values math.isfinite beats numpy ~5x.
+        values = tuple(map(float, (*specific_force_flu, *angular_velocity_flu,
+                                   *orientation_xyzw)))
+        if len(values) != 10:
+            raise ValueError("an IMU sample has 3 + 3 + 4 values, got %d" % len(values))
+        if not all(map(math.isfinite, values)):
+            self.counts["non_finite"] += 1
+            return "non_finite"
+        qx, qy, qz, qw = values[6:10]
+        if abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) > 2e-3:
+            self.counts["bad_orientation"] += 1
+            return "bad_orientation"
+        sample = (int(stamp_ns), values[0:3], values[3:6], values[6:10])
+        if self._last_stamp_ns is not None:
+            interval_ns = stamp_ns - self._last_stamp_ns
+            if interval_ns == 0:
+                self.counts["repeated"] += 1
+                return "repeated"
+            if interval_ns < 0:
+                if -interval_ns > self.max_gap_s * 1e9:
+                    # A restart of the source (bag loop, simulation reset): start over.
+                    self.counts["time_jumps"] += 1
+                    self._restart()
+                else:
+                    self.counts["out_of_order"] += 1
+                    return "out_of_order"
+            else:
+                self.max_interval_s = max(self.max_interval_s, interval_ns * 1e-9)
+                if self.dt_s is not None:
+                    self._bridge(interval_ns)
+        if self.dt_s is None:
+            self._startup.append(sample)
+            if len(self._startup) > N_RATE_ESTIMATE:
+                stamps = np.array([x[0] for x in self._startup], dtype=np.int64)
+                self.dt_s = float(np.median(np.diff(stamps))) * 1e-9
+                self._pending.extend(self._startup)
+                self._startup = []
+        else:
+            self._pending.append(sample)
+        self._last_stamp_ns = int(stamp_ns)
+        self._last_sample = sample
+        return None
+
+    def flush_one(self):
+        """The hot path: run the single pending sample, if that is what is pending and the
+        one-sample step can take it.  Returns ``(stamp_ns, {model: (conflict (3,), fmss,
+        drive, |conflict|)})`` or None (then :meth:`flush` does the work)."""
+        if len(self._pending) != 1 or self.fast is None or not self.fast.usable(self.states):
+            return None
+        stamp, s, w, q = self._pending.pop()
+        step = self.fast.step(s, w, q, self.states)
+        for name, (c, fmss, drive, _) in step.items():
+            self.last[name] = (stamp, c, fmss, drive)
+        self.counts["processed"] += 1
+        return stamp, step
+
+    @staticmethod
+    def _one_as_arrays(stamp, step):
+        """The hot path's result in :meth:`flush`'s array layout."""
+        out = {"stamp_ns": np.array([stamp], dtype=np.int64)}
+        for name, (c, fmss, drive, norm) in step.items():
+            out[name] = {"conflict": np.asarray(c, dtype=float)[None], "fmss": np.array([fmss]),
+                         "drive": np.array([drive]), "norm": np.array([norm])}
+        return out
+
+    def _bridge(self, interval_ns):
+        """Fill a gap of whole missing samples by holding the last one (or restart)."""
+        k = int(round(interval_ns * 1e-9 / self.dt_s))
+        if k < 2:
+            return
+        if interval_ns * 1e-9 > self.max_gap_s:
+            self.counts["time_jumps"] += 1
+            self._restart()
+            return
+        self.counts["gaps"] += 1
+        stamp, s, w, q = self._last_sample
+        step_ns = int(round(self.dt_s * 1e9))
+        for j in range(1, k):
+            self._pending.append((stamp + j * step_ns, s, w, q))
+        self.counts["filled"] += k - 1
+
+    def _restart(self):
+        self.flush()
+        self.states = {m: None for m in self.model_names}
+        self.counts["restarts"] += 1
+
+    # -- models -------------------------------------------------------------------------------
+    @property
+    def fast(self):
+        """The one-sample hot path (None until the nominal rate is known, or when disabled)."""
+        if self._fast is None and self.use_fast and self.dt_s is not None:
+            self._fast = OneSampleStep(self.params, self.dt_s, self.model_names,
+                                       self.models.get("nonlinear"))
+        return self._fast
+
+    @property
+    def pending(self):
+        return len(self._pending)
+
+    def flush(self):
+        """Run the accepted samples through the models.
+
+        Returns
+        -------
+        dict or None
+            ``{"stamp_ns": (N,), model: {"conflict": (N, 3), "fmss": (N,), "drive": (N,)}}``
+        """
+        if not self._pending:
+            return None
+        one = self.flush_one()
+        if one is not None:
+            return self._one_as_arrays(*one)
+        stamp = np.fromiter((x[0] for x in self._pending), dtype=np.int64, count=len(self._pending))
+        s = np.stack([x[1] for x in self._pending])
+        w = np.stack([x[2] for x in self._pending])
+        q = np.stack([x[3] for x in self._pending])
+        self._pending = []
+        inputs = head_inputs_from_imu(s, w, q, g=self.params.g_mps2)
+        out = {"stamp_ns": stamp}
+        sev = self.params.severity
+        for name, model in self.models.items():
+            result = model.simulate(inputs, self.dt_s, self.states[name])
+            self.states[name] = result.state
+            norm = np.linalg.norm(result.conflict_head, axis=-1)
+            drive = sev.P * hill(norm, sev.b_mps2, sev.n)
+            out[name] = {"conflict": result.conflict_head, "fmss": result.fmss, "drive": drive,
+                         "norm": norm}
+            self.last[name] = (int(stamp[-1]), result.conflict_head[-1], float(result.fmss[-1]),
+                               float(drive[-1]))
+        self.counts["processed"] += len(stamp)
+        return out
+
+
+class RingBuffer:
+    """The last ``size`` floats, kept in a numpy array (no conversion when summarised)."""
+
+    def __init__(self, size):
+        self._data = np.zeros(int(size))
+        self._n = 0
+
+    def append(self, value):
+        self._data[self._n % self._data.size] = value
+        self._n += 1
+
+    def __len__(self):
+        return min(self._n, self._data.size)
+
+    def values(self):
+        return self._data[:len(self)]

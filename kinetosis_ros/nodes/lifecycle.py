@@ -1,0 +1,177 @@
+"""The one lifecycle of every kinetosis_ros node: init, spin, stop, drain, shut down.
+
+Every node's ``main()`` is ``run_node(NodeClass, args, stop=..., drain=...)``:
+
+1. ``rclpy.init`` without rclpy's signal handlers: SIGINT/SIGTERM set a flag
+   (:class:`StopFlag`) instead of tearing the context down, so that a node can still publish
+   and write in its drain;
+2. the node is built (bad parameters, :class:`~kinetosis_ros.errors.InputError`: exit code 2,
+   the message on stderr);
+3. it is spun by :func:`make_executor`'s choice for its ``executor_kind`` attribute (its
+   ``executor`` parameter; default single-threaded) until a signal, the context shutting
+   down, or ``stop(node)`` -- the node's own end (plant_sim: the simulated duration reached;
+   bag_player: the bag played);
+4. ``drain(node, lifecycle)`` runs with the context still up (the estimator publishes its
+   last batch, the recorder spins until its queues are quiet, plant_sim and bag_player wait
+   for their reliable subscribers' acknowledgements); a second signal cuts it short
+   (``lifecycle.interrupted``);
+5. ``node.close()`` if it has one, ``destroy_node``, ``rclpy.try_shutdown``; the exit code is
+   ``node.exit_code`` (default 0).
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+from kinetosis_ros.errors import InputError
+
+
+EXECUTORS = ("auto", "events", "single_threaded")
+"""Values of a node's ``executor`` parameter (see :func:`make_executor`)."""
+
+
+def make_executor(node, kind="single_threaded"):
+    """The executor that spins ``node``: returns ``(executor, name)``.
+
+    ``events``: rclpy's C++ events executor (``rclpy.experimental``): per message it costs a
+    fraction of the Python ``SingleThreadedExecutor``'s wait-set machinery (the estimator at
+    1 kHz: ~0.25 instead of ~0.48 ms of CPU per message, bench/), but its timers do not follow
+    ``/clock`` (the same limitation as rclcpp's, ros2/rclcpp#2457).  ``auto`` therefore takes it
+    only when ``use_sim_time`` is false, and ``single_threaded`` otherwise (lock-step, replay).
+    Without the events executor in the installed rclpy, ``single_threaded`` is used.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    if kind not in EXECUTORS:
+        raise ValueError(f"executor {kind!r}: choose from {EXECUTORS}")
+    if kind == "auto":
+        sim_time = node.get_parameter("use_sim_time").value
+        kind = "single_threaded" if sim_time else "events"
+    if kind == "events":
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+        except ImportError:
+            node.get_logger().warning("rclpy has no events executor: single_threaded is used")
+        else:
+            return EventsExecutor(context=node.context), "events"
+    return SingleThreadedExecutor(context=node.context), "single_threaded"
+
+
+class StopFlag:
+    """SIGINT/SIGTERM set a flag instead of raising, so that a node drains before it exits."""
+
+    def __init__(self):
+        self.stopped = False
+        self.signum = None
+        self.count = 0          # a second signal means "stop now"
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum, frame):
+        self.stopped = True
+        self.signum = signum
+        self.count += 1
+
+
+class Lifecycle:
+    """What a drain hook gets: the node's executor and the signal state."""
+
+    SPIN_TIMEOUT_S = 0.1
+    """Longest wait of one spin: how quickly a signal or the stop predicate is noticed (the
+    events executor's ``spin()`` does not return on shutdown in Jazzy's rclpy, so every
+    executor is spun in short waits)."""
+
+    def __init__(self, node, executor, flag=None):
+        self.node = node
+        self.executor = executor
+        self.flag = flag
+
+    @property
+    def interrupted(self):
+        """True after a second SIGINT/SIGTERM (or when the context is gone): stop draining."""
+        import rclpy
+
+        return (self.flag is not None and self.flag.count >= 2) or \
+            not rclpy.ok(context=self.node.context)
+
+    @property
+    def signalled(self):
+        return self.flag is not None and self.flag.stopped
+
+    def spin_once(self, timeout_s=SPIN_TIMEOUT_S):
+        self.executor.spin_once(timeout_sec=timeout_s)
+
+    def spin_until(self, stop, timeout_s=SPIN_TIMEOUT_S):
+        """Spin (waits of at most ``timeout_s``) until ``stop()``, a signal, or the context
+        shutting down."""
+        import rclpy
+
+        while not self.signalled and rclpy.ok(context=self.node.context) and not stop():
+            self.spin_once(timeout_s)
+
+    def spin_until_quiet(self, count, quiet_s=0.5, max_s=5.0):
+        """Drain: spin until ``count()`` has not changed for ``quiet_s`` (what DDS already
+        delivered to our readers is handled), at most ``max_s``, or until interrupted."""
+        last, quiet_since = None, time.monotonic()
+        end = time.monotonic() + max_s
+        while (time.monotonic() - quiet_since < quiet_s and time.monotonic() < end
+               and not self.interrupted):
+            self.spin_once(0.05)
+            now = count()
+            if now != last:
+                last, quiet_since = now, time.monotonic()
+
+
+def run_node(node_class, args=None, *, stop=None, drain=None):
+    """``main()`` body of every node (see the module docstring); returns the exit code.
+
+    Parameters
+    ----------
+    node_class : callable
+        Builds the node (no arguments).
+    args : list of str, optional
+        Command line (default ``sys.argv``), ``--ros-args`` included.
+    stop : callable(node) -> bool, optional
+        The node's own end: spinning stops when it returns true.
+    drain : callable(node, Lifecycle), optional
+        Runs after spinning stopped, before shutdown, with the context still up.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args if args is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    flag = StopFlag()
+    node = None
+    code = 0
+    try:
+        node = node_class()
+        executor, name = make_executor(node, getattr(node, "executor_kind", None)
+                                       or "single_threaded")
+        if getattr(node, "executor_kind", None) is not None:
+            node.get_logger().info(f"spinning with the {name} executor")
+        executor.add_node(node)
+        lifecycle = Lifecycle(node, executor, flag)
+        try:
+            lifecycle.spin_until(lambda: stop is not None and stop(node))
+            if drain is not None:
+                drain(node, lifecycle)
+        finally:
+            executor.remove_node(node)
+            executor.shutdown()
+        code = int(getattr(node, "exit_code", 0) or 0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except InputError as exc:
+        print(f"{node_class.__name__}: error: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,132 @@
+"""Child processes and DDS isolation for ``kinetosis graph``, the tests and the bench (ROS-free).
+
+* :func:`reserve_domain_id`: a ROS domain id no other test or benchmark on this machine uses
+  (a lock file per id), so parallel DDS tests never see each other;
+* :class:`ManagedProcess`: a child in its own process group that is always stopped (SIGINT,
+  SIGTERM, SIGKILL);
+* :func:`node_command`: the argv that runs a node module with ROS parameters.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+DOMAIN_POOL = [d for d in range(10, 101) if d != 77]
+"""ROS domain ids handed out to tests and benchmarks (77 is the contract checks' domain)."""
+
+
+def reserve_domain_id(pool=DOMAIN_POOL):
+    """Reserve a ROS domain id no other test or benchmark on this machine is using.
+
+    Returns
+    -------
+    (int, file)
+        The domain id and its open, locked lock file (in the temp directory); closing the file
+        releases the domain.
+    """
+
+    start = os.getpid() % len(pool)
+    for i in range(len(pool)):
+        domain = pool[(start + i) % len(pool)]
+        handle = open(Path(tempfile.gettempdir()) / f"kinetosis_ros_domain_{domain}.lock", "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        return domain, handle
+    raise RuntimeError(f"no free ROS domain id in {pool[0]}..{pool[-1]}")
+
+
+class ManagedProcess:
+    """A child process in its own session (process group), output to a log file.
+
+    :meth:`stop` always ends it: SIGINT (the nodes close cleanly), then SIGTERM, then SIGKILL
+    of the whole group, each after ``timeout`` seconds.
+    """
+
+    def __init__(self, argv, env, log_path, name):
+    
+        self.name = name
+        self.argv = list(argv)
+        self.log_path = Path(log_path)
+        self._log = open(self.log_path, "wb")
+        self.popen = subprocess.Popen(
+            self.argv, env=env, stdout=self._log, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, start_new_session=True)
+
+    @property
+    def pid(self):
+        return self.popen.pid
+
+    def poll(self):
+        return self.popen.poll()
+
+    def wait(self, timeout):
+        """Wait for the process to end; its exit code (raises subprocess.TimeoutExpired)."""
+        return self.popen.wait(timeout=timeout)
+
+    def signal(self, sig):
+        if self.popen.poll() is None:
+            try:
+                os.killpg(self.popen.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def stop(self, timeout=10.0):
+        """SIGINT, then SIGTERM, then SIGKILL of the group; returns the exit code."""
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if self.popen.poll() is not None:
+                break
+            self.signal(sig)
+            try:
+                self.popen.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        if self.popen.poll() is None:
+            self.signal(signal.SIGKILL)
+            self.popen.wait(timeout=timeout)
+        if not self._log.closed:
+            self._log.close()
+        return self.popen.returncode
+
+    def log(self):
+        """The output so far (for error messages)."""
+        if not self._log.closed:
+            self._log.flush()
+        try:
+            return self.log_path.read_text(errors="replace")
+        except FileNotFoundError:
+            return ""
+
+    def tail(self, n_lines=15):
+        return "\n".join(self.log().splitlines()[-n_lines:])
+
+
+def node_command(module, params=None, ros_args=(), python=None):
+    """argv that runs node ``module`` (``kinetosis_ros.nodes.<name>``) with ROS parameters.
+
+    ``ros_args`` (e.g. ``--params-file FILE``) come first and ``params`` (a dict, given as
+    ``-p name:=value`` with lists and bools in YAML form) after them, so that the values the
+    caller sets win over a parameter file.
+    """
+    argv = [python or sys.executable, "-m", module, "--ros-args", *ros_args]
+    for name, value in (params or {}).items():
+        argv += ["-p", f"{name}:={_yaml_value(value)}"]
+    return argv
+
+
+def _yaml_value(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_yaml_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return "'" + value.replace("'", "''") + "'"
+    return repr(value)
