@@ -17,6 +17,8 @@ import textwrap
 
 import numpy as np
 
+from kinetosis_ros.cli.common import matplotlib_pyplot as pyplot
+
 SIZES_IN = {"single": (8.0, 4.6), "wide": (12.0, 4.6), "tall": (11.0, 6.8), "square": (6.0, 5.4)}
 """Figure sizes (inches) by layout: one panel, two panels side by side, a 2x2 grid, one square."""
 
@@ -25,16 +27,6 @@ FONT_SIZES = {"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10,
               "xtick.labelsize": 9, "ytick.labelsize": 9, "legend.fontsize": 8.5,
               "figure.titlesize": 12}
 CAPTION_WIDTH_CHARS = {"single": 110, "wide": 165, "tall": 150, "square": 80}
-
-
-def pyplot():
-    """pyplot with a non-interactive backend (commands write files, they never open windows)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def new_figure(layout="single", nrows=1, ncols=1, **kwargs):
