@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Speed and memory benchmarks of kinetosis_ros (issue 6), with their targets.
+"""Speed and memory benchmarks of kinetosis_ros, with their targets.
 
 Usage::
 
@@ -123,7 +123,7 @@ _SHOWN_EXTRAS = {
 
 def main(argv=None):
     parser = argparse.ArgumentParser(
-        prog="bench/run.py", description="kinetosis_ros speed and memory benchmarks (issue 6)")
+        prog="bench/run.py", description="kinetosis_ros speed and memory benchmarks: each case against a baseline measured in the same run (docs/bench.md)")
     parser.add_argument("--quick", action="store_true",
                         help="shorter baselines/streams where allowed (< 5 min in all)")
     parser.add_argument("--json", action="store_true", help="print only JSON on stdout")

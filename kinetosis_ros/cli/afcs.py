@@ -219,7 +219,9 @@ def cmd_design(args):
               f"{full['max_real_pole_rad_s']:.3f} rad/s")
     eig = ", ".join(f"{e['re']:.4f}{e['im']:+.4f}j" if e["im"] else f"{e['re']:.4f}"
                     for e in doc["plant"]["open_loop_eigenvalues_rad_s"])
-    print(f"plant: {doc['plant']['name']}; open-loop eigenvalues (rad/s): {eig}")
+    plant = doc["plant"]
+    print(f"plant: {plant['name']}: {len(plant['states'])} states ({' '.join(plant['states'])}), "
+          f"{len(plant['controls'])} controls; open-loop eigenvalues (rad/s): {eig}")
     zd = ", ".join(f"{z['re']:.4f}" for z in doc["decoupling"]["zero_dynamics_rad_s"])
     print(f"zero dynamics (rad/s): {zd}; residual coupling {doc['decoupling']['residual_coupling_max']:.1e}")
     return 0

@@ -33,6 +33,19 @@ STABLE_ATTITUDE_DEG = 45.0
 """The loop counts as stable when |phi| and |theta| stay below this (a hover ACAH at medium
 turbulence stays within a few degrees)."""
 
+HELP_DESCRIPTION = """\
+Run the closed-loop node graph, one process per node: recorder, kinetosis_estimator,
+acah_controller, then plant_sim once the others are discovered. The run ends when the plant
+has simulated --duration seconds, the estimator has answered the last IMU sample and the
+recorder has drained its queues; every process is stopped (SIGINT, SIGTERM, SIGKILL) whatever
+happens. The summary comes from the recorded bag: messages per topic, final FMSS per model,
+peak attitudes and the stamp order of every topic."""
+
+HELP_EXAMPLE = """\
+examples:
+  kinetosis graph --duration 60 --lockstep --record out/graph_bag   # deterministic, ~20 s
+  kinetosis graph --duration 600 &  kinetosis monitor               # real time, watch it live"""
+
 
 def _fmss_topic(model):
     return absolute(model_topic("fmss", model))
@@ -42,7 +55,8 @@ def register(subparsers):
     p = subparsers.add_parser(
         "graph", help="run plant_sim, acah_controller, kinetosis_estimator and recorder as ROS 2 "
         "processes over DDS and summarise the run",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=HELP_DESCRIPTION, epilog=HELP_EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--duration", type=float, required=True, metavar="S",
                    help="simulated duration, s")
     p.add_argument("--preset", default="new", choices=PRESET_NAMES,
