@@ -172,3 +172,137 @@ def _size_mb(path):
 if __name__ == "__main__":  # python -m bench.case_score: generate the cached bags only
     for d in (RATIO_DURATION_S, RSS_DURATION_S):
         print(synthetic_bag(d))
+
+
+# ---------------------------------------------------------------------------------------------
+# Case: scoring against rosbags and against the floor of reading the chunks (issue 17)
+# ---------------------------------------------------------------------------------------------
+FLOOR_SCRIPT = r"""
+import sys, time
+t0 = time.perf_counter()
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+n = touched = 0
+with open(sys.argv[1], "rb") as stream:
+    for record in StreamReader(stream, skip_magic=False).records:  # decompresses every chunk
+        if type(record) is Message:
+            n += 1
+            touched += record.data[-1]  # touch the end of every payload
+print(n, touched, time.perf_counter() - t0)
+"""
+"""The floor: decompress every chunk and touch every message with the ``mcap`` library, nothing
+else (no deserialisation, no models)."""
+
+DECOMPRESS_SCRIPT = r"""
+import sys, time
+t0 = time.perf_counter()
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader
+from backports import zstd
+size = 0
+with open(sys.argv[1], "rb") as stream:
+    for record in StreamReader(stream, skip_magic=False, emit_chunks=True).records:
+        if type(record) is Chunk:
+            size += len(zstd.decompress(record.data) if record.compression == "zstd"
+                        else record.data)
+print(size, time.perf_counter() - t0)
+"""
+"""Below the floor, for scale: only the chunks' zstd decompression (not a target)."""
+
+ROSBAGS_FACTOR = 4.0
+FLOOR_FACTOR = 2.0
+
+
+def zstd_bag(duration_s, rate_hz=RATE_HZ):
+    """The cached bag of :func:`synthetic_bag` rewritten with zstd-compressed 1 MiB chunks, as
+    ``ros2 bag record --storage-preset-profile zstd_fast`` records them (the ``mcap`` writer;
+    schemas, channels with their QoS metadata and the rosbag2 metadata record carried over)."""
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType, Writer
+
+    source = synthetic_bag(duration_s, rate_hz)
+    path = source.with_name(source.name + "_zstd")
+    if (path / "metadata.yaml").exists():
+        return path
+    tmp = path.with_name(path.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    (src_file,) = sorted(source.glob("*.mcap"))
+    log(f"score: rewriting {src_file.name} with zstd chunks (cached in {path})")
+    with open(src_file, "rb") as fin, open(tmp / f"{path.name}.mcap", "wb") as fout:
+        writer = Writer(fout, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library="kinetosis bench")
+        for record in StreamReader(fin, skip_magic=False).records:
+            if isinstance(record, Schema):
+                writer.register_schema(record.name, record.encoding, record.data)
+            elif isinstance(record, Channel):
+                writer.register_channel(record.topic, record.message_encoding, record.schema_id,
+                                        record.metadata)
+            elif isinstance(record, Message):
+                writer.add_message(record.channel_id, record.log_time, record.data,
+                                   record.publish_time, record.sequence)
+            elif isinstance(record, Metadata):
+                writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+    meta = (source / "metadata.yaml").read_text().replace(source.name, path.name)
+    (tmp / "metadata.yaml").write_text(meta)
+    tmp.rename(path)
+    return path
+
+
+def _script(script, bag, timeout_s=900.0):
+    argv = [sys.executable, "-c", script, str(bag)]
+    code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s)
+    if code != 0:
+        raise RuntimeError(f"{script.split()[2]} script exited {code}: {err.strip()[-800:]}")
+    return wall, out.split()
+
+
+def case_score_speed(quick=False):
+    import os
+
+    bag = zstd_bag(RATIO_DURATION_S)
+    (mcap_file,) = sorted(bag.glob("*.mcap"))
+    n_expected = int(round(RATIO_DURATION_S * RATE_HZ)) + 1
+    repeats = 2 if quick else 3
+    runs = {"rosbags": [], "floor": [], "ours": [], "decompress": []}
+    summary = n_read = n_floor = None
+    for i in range(repeats):  # interleaved: all three see the same machine load
+        log(f"score_speed: round {i + 1}/{repeats}: rosbags read, floor, kinetosis score")
+        wall, _, n_read = read_only(bag)
+        runs["rosbags"].append(wall)
+        wall, out = _script(FLOOR_SCRIPT, mcap_file)
+        runs["floor"].append(wall)
+        n_floor = int(out[0])
+        wall, _ = _script(DECOMPRESS_SCRIPT, mcap_file)
+        runs["decompress"].append(wall)
+        wall, _, summary = kinetosis_score(bag)
+        runs["ours"].append(wall)
+        log(f"score_speed: rosbags {runs['rosbags'][-1]:.2f} s, floor {runs['floor'][-1]:.2f} s, "
+            f"score {wall:.2f} s")
+    best = {k: min(v) for k, v in runs.items()}
+    vs_rosbags = best["rosbags"] / best["ours"]
+    vs_floor = best["ours"] / best["floor"]
+    ref = reference_fmss_final(RATIO_DURATION_S)
+    diff, fmss_checks = _fmss_checks(summary, ref, "1 h zstd bag")
+    checks = [Check("rosbags read+deserialise / kinetosis score", vs_rosbags,
+                    f">= {ROSBAGS_FACTOR:g}", vs_rosbags >= ROSBAGS_FACTOR),
+              Check("kinetosis score / floor (decompress + touch every message)", vs_floor,
+                    f"<= {FLOOR_FACTOR:g}", vs_floor <= FLOOR_FACTOR),
+              Check("messages read by rosbags", n_read, f"== {n_expected}", n_read == n_expected),
+              Check("messages touched by the floor", n_floor, f"== {n_expected}",
+                    n_floor == n_expected),
+              Check("samples scored", summary["samples"], f"== {n_expected}",
+                    summary["samples"] == n_expected)] + fmss_checks
+    return case_result(
+        "score_vs_rosbags_and_floor", best["ours"], best["rosbags"], vs_rosbags,
+        f">= {ROSBAGS_FACTOR:g}x rosbags read+deserialise; <= {FLOOR_FACTOR:g}x the floor "
+        "(decompress every chunk, touch every message)", checks,
+        ratio_definition="baseline_s / ours_s (rosbags AnyReader read + deserialise over "
+        "kinetosis score, same zstd bag, same run)",
+        floor_s=best["floor"], over_floor=vs_floor, decompress_only_s=best["decompress"],
+        all_s=runs, bag_mb=_size_mb(bag), bag_messages=n_expected, fmss_final_abs_diff=diff,
+        load_avg_1min_at_end=os.getloadavg()[0],
+        includes="subprocess wall times, min of the interleaved rounds: interpreter start and "
+        "imports included on every side")

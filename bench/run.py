@@ -38,6 +38,10 @@ CASES = {
                       "case_estimator", "case_estimator"),
     "cabin_12_seats_vs_one": ("12 seats <= 3x the cost of one seat (kinetosis score, 1 h bag)",
                               "case_cabin", "case_cabin"),
+    "score_vs_rosbags_and_floor": (">= 4x rosbags read+deserialise, <= 2x the chunk floor",
+                                   "case_score", "case_score_speed"),
+    "fleet_scaling": ("24 x 1 h bags: 2 workers >= 1.7x 1 worker (pool and Dask), tables equal",
+                      "case_fleet", "case_fleet"),
 }
 """Case name -> (target, module in bench/, function(quick) -> record); imported when run."""
 
@@ -116,6 +120,9 @@ _SHOWN_EXTRAS = {
     "score_vs_read": ("added_over_read", "score_1h_rss_mb", "score_10h_rss_mb",
                       "score_10h_peak_rss_anon_mb", "score_10h_peak_rss_file_mb",
                       "fmss_final_abs_diff"),
+    "score_vs_rosbags_and_floor": ("floor_s", "over_floor", "decompress_only_s",
+                                   "fmss_final_abs_diff", "load_avg_1min_at_end"),
+    "fleet_scaling": ("pool_ratio", "dask_ratio", "load_avg_1min_at_end"),
     "estimator_dds": ("published", "received_fmss", "dropped", "processing_p99_ms",
                       "latency_p99_ms"),
 }
