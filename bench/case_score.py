@@ -209,6 +209,15 @@ print(size, time.perf_counter() - t0)
 """
 """Below the floor, for scale: only the chunks' zstd decompression (not a target)."""
 
+IMPORTS_SCRIPT = r"""
+import time
+t0 = time.perf_counter()
+import kinetosis_ros.cli.score, kinetosis_ros.io.scoring, kinetosis_ros.models.pipeline
+print(time.perf_counter() - t0)
+"""
+"""What ``kinetosis score`` imports before it reads a byte (numpy, numba, scipy.signal for the
+filter designs, rosbags): the part of its time no reading path can remove."""
+
 ROSBAGS_FACTOR = 4.0
 FLOOR_FACTOR = 2.0
 
@@ -266,7 +275,7 @@ def case_score_speed(quick=False):
     (mcap_file,) = sorted(bag.glob("*.mcap"))
     n_expected = int(round(RATIO_DURATION_S * RATE_HZ)) + 1
     repeats = 2 if quick else 3
-    runs = {"rosbags": [], "floor": [], "ours": [], "decompress": []}
+    runs = {"rosbags": [], "floor": [], "ours": [], "decompress": [], "imports": []}
     summary = n_read = n_floor = None
     for i in range(repeats):  # interleaved: all three see the same machine load
         log(f"score_speed: round {i + 1}/{repeats}: rosbags read, floor, kinetosis score")
@@ -277,6 +286,8 @@ def case_score_speed(quick=False):
         n_floor = int(out[0])
         wall, _ = _script(DECOMPRESS_SCRIPT, mcap_file)
         runs["decompress"].append(wall)
+        wall, _ = _script(IMPORTS_SCRIPT, mcap_file)
+        runs["imports"].append(wall)
         wall, _, summary = kinetosis_score(bag)
         runs["ours"].append(wall)
         log(f"score_speed: rosbags {runs['rosbags'][-1]:.2f} s, floor {runs['floor'][-1]:.2f} s, "
@@ -302,6 +313,7 @@ def case_score_speed(quick=False):
         ratio_definition="baseline_s / ours_s (rosbags AnyReader read + deserialise over "
         "kinetosis score, same zstd bag, same run)",
         floor_s=best["floor"], over_floor=vs_floor, decompress_only_s=best["decompress"],
+        score_imports_s=best["imports"],
         all_s=runs, bag_mb=_size_mb(bag), bag_messages=n_expected, fmss_final_abs_diff=diff,
         load_avg_1min_at_end=os.getloadavg()[0],
         includes="subprocess wall times, min of the interleaved rounds: interpreter start and "
