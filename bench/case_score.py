@@ -239,7 +239,8 @@ def zstd_bag(duration_s, rate_hz=RATE_HZ):
     tmp.mkdir(parents=True)
     (src_file,) = sorted(source.glob("*.mcap"))
     log(f"score: rewriting {src_file.name} with zstd chunks (cached in {path})")
-    with open(src_file, "rb") as fin, open(tmp / f"{path.name}.mcap", "wb") as fout:
+    out_file = tmp / src_file.name.replace(source.name, path.name)  # as metadata.yaml names it
+    with open(src_file, "rb") as fin, open(out_file, "wb") as fout:
         writer = Writer(fout, compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library="kinetosis bench")
         for record in StreamReader(fin, skip_magic=False).records:
