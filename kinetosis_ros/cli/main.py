@@ -12,25 +12,39 @@ from kinetosis_ros import cli as cli_package
 from kinetosis_ros.errors import InputError
 
 
-def build_parser():
+def build_parser(command=None):
+    """The ``kinetosis`` parser with every subcommand, or -- given the ``command`` about to
+    run -- with only the module named after it when that module registers it: a command then
+    imports only what it needs (``kinetosis score`` does not import the flight-control design
+    tools and their scipy modules, ~1 s of start-up)."""
     parser = argparse.ArgumentParser(
         prog="kinetosis",
         description="Kinetosis (motion sickness) models, requirements and tools for rotorcraft AFCS.",
     )
     parser.add_argument("--version", action="version", version=kinetosis_ros.__version__)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(cli_package.__path__), key=lambda m: m.name):
-        if info.name in ("main", "common"):  # not commands
-            continue
-        module = importlib.import_module(f"{cli_package.__name__}.{info.name}")
-        register = getattr(module, "register", None)
-        if register is not None:
-            register(subparsers)
+    names = sorted(m.name for m in pkgutil.iter_modules(cli_package.__path__)
+                   if m.name not in ("main", "common"))  # not commands
+    if command in names:
+        _register(command, subparsers)
+        if command in subparsers.choices:
+            return parser
+        names.remove(command)
+    for name in names:
+        _register(name, subparsers)
     return parser
 
 
+def _register(module_name, subparsers):
+    module = importlib.import_module(f"{cli_package.__name__}.{module_name}")
+    register = getattr(module, "register", None)
+    if register is not None:
+        register(subparsers)
+
+
 def main(argv=None):
-    parser = build_parser()
+    words = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(words[0] if words and not words[0].startswith("-") else None)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
