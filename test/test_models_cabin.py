@@ -273,3 +273,35 @@ def test_lever_arm_matrix_form_equals_the_cross_products():
     expected = (np.cross(w_dot[:, None], r[None, :, None]) +
                 np.cross(w[:, None], np.cross(w[:, None], r[None, :, None])))
     np.testing.assert_allclose(lever_arm_specific_force(w, w_dot, r), expected, rtol=0, atol=1e-13)
+
+
+def test_live_cabin_in_any_chunks_equals_the_whole_stream():
+    from kinetosis_ros.models.cabin import LiveCabin
+
+    dt = 0.01
+    t = np.arange(0, 40, dt)
+    x, xdot = sine_motion(t, {6: [(0.1, 0.2)], 7: [(0.05, 0.3)], 2: [(0.4, 0.15)]}, seed=2)
+    s, w, q = frames.imu_from_body_states(x, xdot)
+    cabin = load_cabin("config/cabin.yaml")
+    whole = CabinStream(cabin, cabin.imu_position_m, dt,
+                        {"nonlinear": NonlinearSVC(), "linear": LinearSVC()})
+    expected = whole.update(frames.head_inputs_from_imu(s, w, q))
+    live = LiveCabin(cabin, dt, ("nonlinear", "linear"))
+    rng = np.random.default_rng(0)
+    k = 0
+    while k < len(t):
+        n = int(rng.integers(1, 40))
+        for i in range(k, min(k + n, len(t))):
+            live.add(int(i * dt * 1e9), s[i], w[i], q[i])
+        out = live.flush()
+        k += n
+    assert live.flush() is None and out["stamp_ns"] == int((len(t) - 1) * dt * 1e9)
+    for m in ("nonlinear", "linear"):
+        np.testing.assert_allclose(out["fmss"][m], expected[m].fmss[:, -1], rtol=1e-9)
+        np.testing.assert_allclose(out["norm"][m],
+                                   np.linalg.norm(expected[m].conflict_head[:, -1], axis=-1),
+                                   rtol=1e-9)
+    name, fmss = live.worst()
+    assert fmss == out["fmss"]["nonlinear"].max() and name in cabin.names
+    live.restart()
+    assert live.pending == 0

@@ -351,3 +351,69 @@ class CabinStream:
         worst = int(np.argmax(self.fmss_final[key]))
         return {"seats": seats, "worst_seat": seats[worst]["name"], "worst_seat_model": key,
                 "cabin": {**self.cabin.to_dict(), "reference_m": list(self.reference_m)}}
+
+
+class LiveCabin:
+    """The seats of a live, one-sample-at-a-time IMU stream (the estimator's ``cabin_file``).
+
+    Accepted samples (REP-145 specific force, gyro, orientation; base_link FLU / ENU) are
+    buffered and run through a :class:`CabinStream` in chunks by :meth:`flush` (the caller
+    decides how often: every seat costs a model stream, so per-message seat updates would
+    multiply the hot path's cost by the number of seats).  Chunking changes nothing but the
+    output rate (tested).  :meth:`restart` starts the seats over with the single point's models.
+    """
+
+    def __init__(self, cabin: Cabin, dt_s, model_names, params=None):
+        from kinetosis_ros.models.parameters import SVCParams
+
+        self.cabin = cabin
+        self.dt_s = float(dt_s)
+        self.model_names = tuple(model_names)
+        self.params = params or SVCParams()
+        self._samples = []
+        self.last = None      # {"stamp_ns", "fmss"/"norm"/"drive": {model: (P,)}}
+        self.restart()
+
+    def restart(self):
+        from kinetosis_ros.models.pipeline import make_model
+
+        self._samples = []
+        self.stream = CabinStream(self.cabin, self.cabin.imu_position_m, self.dt_s,
+                                  {m: make_model(m, self.params) for m in self.model_names})
+
+    def add(self, stamp_ns, specific_force_flu, angular_velocity_flu, orientation_xyzw):
+        self._samples.append((int(stamp_ns), specific_force_flu, angular_velocity_flu,
+                              orientation_xyzw))
+
+    @property
+    def pending(self):
+        return len(self._samples)
+
+    def flush(self):
+        """Run the buffered samples; returns :attr:`last` (None if nothing was buffered)."""
+        from kinetosis_ros.models.frames import head_inputs_from_imu
+        from kinetosis_ros.models.severity import hill
+
+        if not self._samples:
+            return None
+        stamp = self._samples[-1][0]
+        s, w, q = (np.array([x[i] for x in self._samples], dtype=float) for i in (1, 2, 3))
+        self._samples = []
+        results = self.stream.update(head_inputs_from_imu(s, w, q, g=self.params.g_mps2))
+        sev = self.params.severity
+        out = {"stamp_ns": stamp, "fmss": {}, "norm": {}, "drive": {}}
+        for name, res in results.items():
+            norm = np.linalg.norm(res.conflict_head[..., -1, :], axis=-1)
+            out["fmss"][name] = res.fmss[..., -1].copy()
+            out["norm"][name] = norm
+            out["drive"][name] = sev.P * hill(norm, sev.b_mps2, sev.n)
+        self.last = out
+        return out
+
+    def worst(self):
+        """``(seat name, FMSS)`` of the worst seat by the ranking model, or None before data."""
+        if self.last is None:
+            return None
+        key = self.stream.worst_model()
+        i = int(np.argmax(self.last["fmss"][key]))
+        return self.cabin.seats[i].name, float(self.last["fmss"][key][i])
