@@ -4,24 +4,12 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from kinetosis_ros.contract import PRESET_NAMES
 from kinetosis_ros.flight import study
-from kinetosis_ros.flight.design import design_preset
-from kinetosis_ros.flight.turbulence import ceti_table
 from kinetosis_ros.io.cabin import load_cabin
 from kinetosis_ros.models.cabin import Cabin, Seat
-
-
-@pytest.fixture(scope="module")
-def designs():
-    return [design_preset(name) for name in PRESET_NAMES]
-
-
-@pytest.fixture(scope="module")
-def ceti(designs):
-    return ceti_table(designs[0].plant, "medium")
+from test_flight_study import ceti, designs  # noqa: F401 (the study's fixtures)
 
 
 def test_seat_at_the_cg_is_the_study_result_exactly_and_others_differ(designs, ceti):
