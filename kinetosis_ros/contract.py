@@ -92,6 +92,25 @@ TOPIC_CONFLICT = {m: model_topic("conflict", m) for m in MODEL_NAMES}
 TOPIC_FMSS = {m: model_topic("fmss", m) for m in MODEL_NAMES}
 
 
+SEAT_TOPICS = {
+    "fmss": ("kinetosis/seats/{seat}/fmss/{model}", VECTOR3_STAMPED),
+}
+"""Per-seat outputs of the estimator with a cabin (parameter ``cabin_file``; the seat names come
+from the cabin file, so these topics are not in :data:`TOPIC_TYPES`): FMSS of the seat in x,
+|dv| in y, the Hill drive ``P h`` in z, as :data:`MODEL_TOPICS` ``fmss``."""
+
+
+def seat_topic(seat, model, kind="fmss"):
+    """Relative topic of output ``kind`` of kinetosis ``model`` at seat ``seat``."""
+    return SEAT_TOPICS[kind][0].format(seat=seat, model=model)
+
+
+def seat_topics(seats, models=MODEL_NAMES):
+    """``{absolute topic: type}`` of every seat output of a cabin (seat names)."""
+    return {absolute(seat_topic(seat, m, kind)): msgtype for kind, (_, msgtype) in
+            SEAT_TOPICS.items() for seat in seats for m in models}
+
+
 def absolute(topic):
     """The topic as a node in the root namespace resolves it (``odom`` -> ``/odom``)."""
     return topic if topic.startswith("/") else "/" + topic

@@ -36,10 +36,13 @@ class StreamingEstimator:
     max_gap_s : float
         Longest stretch of missing samples that is bridged by holding the last sample, s.
     params : SVCParams, optional
+    cabin : :class:`~kinetosis_ros.models.cabin.Cabin`, optional
+        Also every seat: accepted samples (filled ones too) are buffered for a
+        :class:`~kinetosis_ros.models.cabin.LiveCabin`, run by :meth:`flush_seats`.
     """
 
     def __init__(self, models=MODEL_NAMES, sample_rate_hz=0.0, max_gap_s=1.0, params=None,
-                 fast=True):
+                 fast=True, cabin=None):
         self.params = params or SVCParams()
         self.model_names = tuple(models)
         self.models = {m: make_model(m, self.params) for m in self.model_names}
@@ -57,6 +60,8 @@ class StreamingEstimator:
         self.last = {m: None for m in self.model_names}   # (stamp_ns, conflict (3,), fmss, drive)
         self.use_fast = bool(fast)
         self._fast = None
+        self.cabin = cabin
+        self._seats = None          # LiveCabin, once the nominal rate is known
 
     def warm_up(self):
         """Run the models once on a level-hover sample and discard the result.
@@ -136,6 +141,8 @@ class StreamingEstimator:
         if len(self._pending) != 1 or self.fast is None or not self.fast.usable(self.states):
             return None
         stamp, s, w, q = self._pending.pop()
+        if self.cabin is not None:
+            self.seats.add(stamp, s, w, q)
         step = self.fast.step(s, w, q, self.states)
         for name, (c, fmss, drive, _) in step.items():
             self.last[name] = (stamp, c, fmss, drive)
@@ -169,6 +176,9 @@ class StreamingEstimator:
 
     def _restart(self):
         self.flush()
+        if self._seats is not None:
+            self._seats.flush()       # the seats' last values before the restart stay readable
+            self._seats.restart()
         self.states = {m: None for m in self.model_names}
         self.counts["restarts"] += 1
 
@@ -184,6 +194,21 @@ class StreamingEstimator:
     @property
     def pending(self):
         return len(self._pending)
+
+    @property
+    def seats(self):
+        """The :class:`~kinetosis_ros.models.cabin.LiveCabin` (None without a cabin or before the
+        nominal rate is known)."""
+        if self._seats is None and self.cabin is not None and self.dt_s is not None:
+            from kinetosis_ros.models.cabin import LiveCabin
+
+            self._seats = LiveCabin(self.cabin, self.dt_s, self.model_names, self.params)
+        return self._seats
+
+    def flush_seats(self):
+        """Run the seats on the samples processed since the last call; returns
+        :attr:`LiveCabin.last <kinetosis_ros.models.cabin.LiveCabin.flush>` or None."""
+        return None if self.seats is None else self.seats.flush()
 
     def flush(self):
         """Run the accepted samples through the models.
@@ -202,6 +227,9 @@ class StreamingEstimator:
         s = np.stack([x[1] for x in self._pending])
         w = np.stack([x[2] for x in self._pending])
         q = np.stack([x[3] for x in self._pending])
+        if self.cabin is not None:
+            for sample in self._pending:
+                self.seats.add(*sample)
         self._pending = []
         inputs = head_inputs_from_imu(s, w, q, g=self.params.g_mps2)
         out = {"stamp_ns": stamp}

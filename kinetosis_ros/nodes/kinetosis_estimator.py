@@ -18,6 +18,16 @@ Outputs per model ``m`` in ``nonlinear``/``linear`` (stamps = input sample stamp
 * ``/diagnostics``: ``diagnostic_msgs/DiagnosticArray`` (input rate, gaps, bad samples, FMSS
   against thresholds), every ``diagnostics_period_s`` of node time.
 
+With a cabin (parameter ``cabin_file``, e.g. config/cabin.yaml: seats and the IMU position in
+base_link), every seat too, moved from the IMU by rigid-body kinematics
+(:mod:`kinetosis_ros.models.cabin`):
+
+* ``kinetosis/seats/<seat>/fmss/<m>``: ``geometry_msgs/Vector3Stamped`` as ``kinetosis/fmss/<m>``,
+  every ``seat_period_s`` of input stamps (the seats run as one batch per chunk, so their cost is
+  not paid per message), stamped with the chunk's last sample;
+* a ``kinetosis_estimator: cabin`` status in ``/diagnostics``: the worst seat's name and FMSS
+  (level against the thresholds) and every seat's FMSS per model.
+
 Streaming: the models run chunk by chunk with their state passed on (NonlinearSVC's per-step
 kernel is numba-compiled when numba is installed).  The models assume uniform sampling at the
 nominal rate (parameter ``sample_rate_hz``, or the median of the first intervals): a missing
@@ -34,7 +44,7 @@ from collections import deque
 import numpy as np
 from rclpy.node import Node
 
-from kinetosis_ros.contract import (FRAME_BODY, MODEL_NAMES, TOPIC_ACCEL, TOPIC_CONFLICT,
+from kinetosis_ros.contract import (FRAME_BODY, MODEL_NAMES, TOPIC_ACCEL, TOPIC_CONFLICT, seat_topic,
                                     TOPIC_DIAGNOSTICS, TOPIC_FMSS, TOPIC_IMU, TOPIC_ODOM)
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.cdr import Vector3StampedCdr, imu_from_cdr
@@ -87,7 +97,16 @@ class KinetosisEstimator(Node):
         for m in models:
             if m not in MODEL_NAMES:
                 raise InputError(f"models: unknown model {m!r}; choose from {MODEL_NAMES}")
-        self.core = StreamingEstimator(models, rate, max_gap)
+        cabin_file = declare(self, "cabin_file", "", "cabin YAML (seats and IMU position, "
+                             "base_link m; e.g. config/cabin.yaml): also every seat; '' = none")
+        self.seat_period_s = declare(self, "seat_period_s", 0.1, "with a cabin: seat outputs "
+                                     "every this many s of input stamps", low=0.001, high=3600.0)
+        cabin = None
+        if cabin_file:
+            from kinetosis_ros.io.cabin import load_cabin
+
+            cabin = load_cabin(cabin_file)
+        self.core = StreamingEstimator(models, rate, max_gap, cabin=cabin)
         self.core.warm_up()
         qos_in = qos_named(input_qos, depth)
         qos_out = reliable_qos(depth)
@@ -104,6 +123,10 @@ class KinetosisEstimator(Node):
         self.pub_fmss = {m: self.create_publisher(Vector3Stamped, TOPIC_FMSS[m], qos_out)
                          for m in models}
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, qos_out)
+        self.pub_seat = {(seat, m): self.create_publisher(Vector3Stamped, seat_topic(seat, m),
+                                                          qos_out)
+                         for seat in (cabin.names if cabin else ()) for m in models}
+        self._next_seat_ns = None
         if self.input_kind == "imu":
             # raw: the callback gets the CDR bytes and decodes the few fields it needs
             # (ros_messages.imu_from_cdr) instead of rclpy building a whole Imu object.
@@ -203,6 +226,30 @@ class KinetosisEstimator(Node):
                 self._publish_one(*one)
             else:
                 self._publish(self.core.flush())
+        if self.pub_seat and self._seat_due(stamp):
+            self._publish(self.core.flush())
+            self._publish_seats(self.core.flush_seats())
+
+    def _seat_due(self, stamp):
+        period = int(round(self.seat_period_s * 1e9))
+        if self._next_seat_ns is None or stamp < self._next_seat_ns - period:
+            self._next_seat_ns = stamp + period   # first sample or source restart
+            return False
+        if stamp < self._next_seat_ns:
+            return False
+        self._next_seat_ns += ((stamp - self._next_seat_ns) // period + 1) * period
+        return True
+
+    def _publish_seats(self, out):
+        if out is None:
+            return
+        encode = self._cdr_out.encode
+        stamp = out["stamp_ns"]
+        for i, seat in enumerate(self.core.cabin.names):
+            for m in self.core.model_names:
+                self.pub_seat[(seat, m)].publish(encode(stamp, float(out["fmss"][m][i]),
+                                                        float(out["norm"][m][i]),
+                                                        float(out["drive"][m][i])))
 
     # -- outputs ------------------------------------------------------------------------------
     def _publish_one(self, stamp, step):
@@ -286,13 +333,39 @@ class KinetosisEstimator(Node):
                 self.types, f"kinetosis_estimator: fmss {m}", lvl, msg,
                 {"fmss": fmss, "conflict_norm_mps2": float(np.linalg.norm(last[1])) if last else 0.0,
                  "fmss_warn": self.fmss_warn, "fmss_error": self.fmss_error}))
+        if self.pub_seat:
+            statuses.append(self._cabin_status(build_diagnostic_status))
         self.pub_diag.publish(build_diagnostic_array(self.types, int(stamp_ns), statuses))
+
+    def _cabin_status(self, build_diagnostic_status):
+        """Worst seat (name, FMSS) against the thresholds, and every seat's FMSS per model."""
+        from kinetosis_ros.io.ros_messages import DIAG_ERROR, DIAG_OK, DIAG_WARN
+
+        seats = self.core.seats
+        worst = seats.worst() if seats is not None else None
+        if worst is None:
+            return build_diagnostic_status(self.types, "kinetosis_estimator: cabin", DIAG_WARN,
+                                           "no seat output yet",
+                                           {"seats": len(self.core.cabin.seats)})
+        name, fmss = worst
+        level = DIAG_ERROR if fmss >= self.fmss_error else DIAG_WARN if fmss >= self.fmss_warn \
+            else DIAG_OK
+        values = {"worst_seat": name, "worst_fmss": fmss, "worst_model": seats.stream.worst_model(),
+                  "seats": len(self.core.cabin.seats),
+                  "stamp_s": seats.last["stamp_ns"] * 1e-9}
+        for i, seat in enumerate(self.core.cabin.names):
+            for m in self.core.model_names:
+                values[f"fmss {seat} {m}"] = float(seats.last["fmss"][m][i])
+        return build_diagnostic_status(self.types, "kinetosis_estimator: cabin", level,
+                                       f"worst seat {name}: FMSS {fmss:.3g}", values)
 
     def close(self):
         """Run (and, while the context is up, publish) the samples still batched."""
         out = self.core.flush()
+        seats = self.core.flush_seats() if self.pub_seat else None
         if self.context.ok():
             self._publish(out)
+            self._publish_seats(seats)
 
 
 def main(args=None):

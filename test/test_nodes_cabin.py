@@ -1,0 +1,121 @@
+"""The live estimator seat by seat (parameter ``cabin_file``): the streamed seats equal the
+offline seat path (:class:`kinetosis_ros.models.cabin.CabinStream` on the whole array), over
+real DDS too; a bad cabin file stops the node with exit 2 and the key named."""
+import numpy as np
+
+from ros_fixtures import rclpy_context, ros_domain, ros_env, ros_processes, spin_until  # noqa: F401
+
+from kinetosis_ros.io.cabin import load_cabin
+from kinetosis_ros.models.cabin import CabinStream
+from kinetosis_ros.models.frames import head_inputs_from_imu
+from kinetosis_ros.models.streaming import StreamingEstimator
+from kinetosis_ros.models.svc_linear import LinearSVC
+from kinetosis_ros.models.svc_nonlinear import NonlinearSVC
+from motion import pitch_and_heave_motion
+
+DT = 0.01
+CABIN = "config/cabin.yaml"
+
+
+def _offline_seats(s, w, q):
+    cabin = load_cabin(CABIN)
+    stream = CabinStream(cabin, cabin.imu_position_m, DT,
+                         {"nonlinear": NonlinearSVC(), "linear": LinearSVC()})
+    return cabin, stream.update(head_inputs_from_imu(s, w, q))
+
+
+def test_streaming_estimator_seats_equal_the_offline_seats():
+    n = 700
+    stamps, s, w, q = pitch_and_heave_motion(n)
+    cabin, expected = _offline_seats(s, w, q)
+    core = StreamingEstimator(sample_rate_hz=100.0, cabin=cabin)
+    core.warm_up()
+    seen = {}
+    for k in range(n):
+        assert core.push(int(stamps[k]), s[k], w[k], q[k]) is None
+        core.flush_one() or core.flush()
+        if k % 13 == 12 or k == n - 1:
+            out = core.flush_seats()
+            seen[int(out["stamp_ns"])] = out
+    index = {int(t): i for i, t in enumerate(stamps)}
+    for stamp, out in seen.items():
+        for m in ("nonlinear", "linear"):
+            np.testing.assert_allclose(out["fmss"][m], expected[m].fmss[:, index[stamp]],
+                                       rtol=1e-9, atol=1e-15)
+    assert core.flush_seats() is None
+    name, fmss = core.seats.worst()
+    assert name == cabin.names[int(np.argmax(expected["nonlinear"].fmss[:, -1]))]
+
+
+def test_estimator_node_publishes_every_seat_and_the_worst_in_diagnostics(ros_processes,
+                                                                          rclpy_context):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.node import Node
+    from sensor_msgs.msg import Imu
+
+    from kinetosis_ros.contract import seat_topic
+    from kinetosis_ros.io.ros_messages import (DIAG_OK, build_imu, level_to_int, rclpy_types,
+                                               stamp_to_ns)
+    from kinetosis_ros.nodes.qos import reliable_qos
+
+    est = ros_processes.python_module(
+        "kinetosis_ros.nodes.kinetosis_estimator", "--ros-args", "-p", "input_qos:=reliable",
+        "-p", "sample_rate_hz:=100.0", "-p", "diagnostics_period_s:=0.5",
+        "-p", f"cabin_file:={CABIN}", "-p", "seat_period_s:=0.1", name="kinetosis_estimator")
+    n = 600
+    stamps, s, w, q = pitch_and_heave_motion(n)
+    cabin, expected = _offline_seats(s, w, q)
+    node = Node("test_cabin_source", context=rclpy_context)
+    pub = node.create_publisher(Imu, "imu", reliable_qos(1000))
+    seats = {}
+    diags = []
+    for i, seat in enumerate(cabin.names):
+        for m in ("nonlinear", "linear"):
+            def on_seat(msg, key=(seat, m)):
+                seats.setdefault(key, {})[stamp_to_ns(msg.header.stamp)] = msg
+            node.create_subscription(Vector3Stamped, seat_topic(seat, m), on_seat,
+                                     reliable_qos(1000))
+    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, reliable_qos(100))
+    assert spin_until(node, lambda: pub.get_subscription_count() >= 1, 30.0), est.log()
+    types = rclpy_types()
+    for k in range(n):
+        pub.publish(build_imu(types, int(stamps[k]), "base_link", q[k], w[k], s[k]))
+
+    def cabin_status():
+        for d in reversed(diags):
+            for st in d.status:
+                if (st.name == "kinetosis_estimator: cabin"
+                        and level_to_int(st.level) == DIAG_OK):
+                    return {kv.key: kv.value for kv in st.values}
+        return None
+
+    expected_msgs = (n - 1) // 10   # one per 0.1 s of stamps after the first period
+    assert spin_until(node, lambda: all(len(seats.get((seat, "nonlinear"), {})) >= expected_msgs
+                                        for seat in cabin.names) and cabin_status(), 60.0), (
+        {k: len(v) for k, v in seats.items()}, [st.name for d in diags[-1:] for st in d.status],
+        est.log())
+    index = {int(t): i for i, t in enumerate(stamps)}
+    for (seat, m), msgs in seats.items():
+        i = cabin.names.index(seat)
+        for stamp, msg in msgs.items():
+            k = index[stamp]
+            assert msg.header.frame_id == "base_link"
+            np.testing.assert_allclose(msg.vector.x, expected[m].fmss[i, k], rtol=1e-9, atol=1e-15)
+            np.testing.assert_allclose(
+                msg.vector.y, np.linalg.norm(expected[m].conflict_head[i, k]), rtol=1e-9)
+    status = cabin_status()
+    fmss_at = {seat: float(status[f"fmss {seat} nonlinear"]) for seat in cabin.names}
+    assert status["worst_seat"] == max(fmss_at, key=fmss_at.get)
+    assert float(status["worst_fmss"]) == max(fmss_at.values())
+    node.destroy_node()
+
+
+def test_bad_cabin_file_stops_the_node_with_exit_2(ros_processes, tmp_path):
+    bad = tmp_path / "cabin.yaml"
+    bad.write_text("imu_position_m: [0, 0, 0]\nseats: [{name: a, position_m: [0, 0]}]\n")
+    est = ros_processes.python_module(
+        "kinetosis_ros.nodes.kinetosis_estimator", "--ros-args", "-p", f"cabin_file:={bad}",
+        name="kinetosis_estimator")
+    assert est.wait(60.0) == 2
+    assert "seats[0].position_m" in est.log()
