@@ -36,6 +36,8 @@ kinetosis_estimator:
     diagnostics_period_s: 1.0
     qos_depth: 1000
     executor: auto             # auto (events unless use_sim_time) | events | single_threaded
+    cabin_file: ""             # cabin YAML (e.g. config/cabin.yaml): every seat too; "" = none
+    seat_period_s: 0.1         # with a cabin: seat outputs every this many s of input stamps
 recorder:
   ros__parameters:
     topics: ['']               # empty = every topic (except `exclude`)

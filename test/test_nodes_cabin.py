@@ -108,6 +108,17 @@ def test_estimator_node_publishes_every_seat_and_the_worst_in_diagnostics(ros_pr
     fmss_at = {seat: float(status[f"fmss {seat} nonlinear"]) for seat in cabin.names}
     assert status["worst_seat"] == max(fmss_at, key=fmss_at.get)
     assert float(status["worst_fmss"]) == max(fmss_at.values())
+    # the monitor shows the seats from the same diagnostics
+    from kinetosis_ros.cli.monitor import MonitorState, render_to_text
+    from kinetosis_ros.io.ros_messages import diagnostic_array_to_dicts
+
+    monitor = MonitorState(["nonlinear", "linear"])
+    for d in diags:
+        monitor.on_diagnostics(diagnostic_array_to_dicts(d))
+    text = render_to_text(monitor, width=140)
+    assert f"cabin: worst seat {status['worst_seat']}" in text
+    for seat in cabin.names:
+        assert seat in text
     node.destroy_node()
 
 

@@ -7,7 +7,9 @@ documented in docs/ros.md):
 * ``kinetosis/conflict/<model>`` (Vector3Stamped: dv in base_link, m/s^2),
 * ``/diagnostics`` (DiagnosticArray: input rate, gaps, bad samples, FMSS thresholds),
 
-and shows FMSS per model, the conflict components, the input rate and every diagnostic status.
+and shows FMSS per model, the conflict components, the input rate and every diagnostic status;
+with a cabin (estimator parameter ``cabin_file``) also every seat's FMSS and the worst seat, from
+the estimator's ``kinetosis_estimator: cabin`` status.
 ``--once`` prints one frame as soon as every model has reported (or at ``--duration``) and
 exits: the headless mode for scripts and tests.
 """
@@ -21,6 +23,7 @@ from kinetosis_ros.errors import InputError
 
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 LEVEL_STYLES = {0: "green", 1: "yellow", 2: "red", 3: "magenta"}
+CABIN_STATUS = "kinetosis_estimator: cabin"
 RATE_MIN_SPAN_S = 1.0
 """Wall-clock span of received messages before the monitor shows an output rate."""
 
@@ -98,6 +101,18 @@ class MonitorState:
                 for topic, seen in ((TOPIC_FMSS[m], self.fmss[m]), (TOPIC_CONFLICT[m], self.conflict[m]))
                 if seen is None]
 
+    def seats(self):
+        """``(worst seat, {seat: {model: FMSS}})`` from the cabin status, or None without one."""
+        status = self.diagnostics.get(CABIN_STATUS)
+        if status is None or "worst_seat" not in status["values"]:
+            return None
+        table = {}
+        for key, value in status["values"].items():
+            parts = key.split(" ")
+            if len(parts) == 3 and parts[0] == "fmss":
+                table.setdefault(parts[1], {})[parts[2]] = float(value)
+        return status["values"]["worst_seat"], table
+
     def input_rate_hz(self):
         for name, status in self.diagnostics.items():
             if name.endswith(": input") and "rate_hz" in status["values"]:
@@ -126,18 +141,31 @@ def render(state: MonitorState):
         models.add_row(m, _fmt(f and f[1], ".4f"), _fmt(f and f[2], ".4f"), _fmt(f and f[3], ".3f"),
                        *[_fmt(v, "+.4f") for v in xyz], _fmt(f and f[0], ".2f"),
                        str(state.fmss_count[m]), _fmt(state.output_rate_hz(m), ".1f"))
+    parts = [models]
+    seats = state.seats()
+    if seats is not None:
+        worst, table = seats
+        cabin = Table(title=f"cabin: worst seat {escape(worst)}", title_justify="left",
+                      expand=True)
+        cabin.add_column("seat")
+        for m in state.models:
+            cabin.add_column(f"FMSS {m}", justify="right")
+        for seat, values in table.items():
+            mark = " *" if seat == worst else ""
+            cabin.add_row(escape(seat + mark), *[_fmt(values.get(m), ".4f") for m in state.models])
+        parts.append(cabin)
     diag = Table(title=f"diagnostics (input rate {_fmt(state.input_rate_hz(), '.2f')} Hz)",
                  title_justify="left", expand=True)
     for col in ("status", "level", "message", "values"):
         diag.add_column(col)
     for name, s in sorted(state.diagnostics.items()):
         keys = ("rate_hz", "gaps", "non_finite", "malformed", "out_of_order", "time_jumps",
-                "processed", "callback_ms_p99", "fmss")
+                "processed", "callback_ms_p99", "fmss", "worst_seat", "worst_fmss")
         values = ", ".join(f"{k}={s['values'][k]}" for k in keys if k in s["values"])
         level = s["level"]
         diag.add_row(escape(name), f"[{LEVEL_STYLES.get(level, 'white')}]"
                      f"{LEVEL_NAMES.get(level, level)}[/]", escape(s["message"]), escape(values))
-    return Group(models, diag)
+    return Group(*parts, diag)
 
 
 def render_to_text(state: MonitorState, width=100):
