@@ -12,6 +12,7 @@ import numpy as np
 
 from kinetosis_ros import contract
 from kinetosis_ros.io import ros_messages as rm
+from kinetosis_ros.io.cabin import load_cabin
 
 FMSS_TOPIC = "/" + contract.MODEL_TOPICS["fmss"][0]
 CONFLICT_TOPIC = "/" + contract.MODEL_TOPICS["conflict"][0]
@@ -26,6 +27,9 @@ TOPIC_TYPES = {
     **{"/" + contract.TOPIC_FMSS[m]: contract.VECTOR3_STAMPED for m in contract.TOPIC_FMSS},
     **{"/" + contract.TOPIC_CONFLICT[m]: contract.VECTOR3_STAMPED for m in contract.TOPIC_CONFLICT},
 }
+DEFAULT_SEATS = load_cabin(Path(__file__).resolve().parents[1] / "config" / "cabin.yaml").names
+TOPIC_TYPES.update(contract.seat_topics(DEFAULT_SEATS))
+"""The estimator with ``cabin_file:=config/cabin.yaml`` publishes these seat topics too."""
 
 
 def _panels(node):
@@ -79,6 +83,8 @@ def test_layout_panels_and_message_paths_resolve_in_standard_types():
     assert {"/imu", "/controls", "/diagnostics", FMSS_TOPIC.format(model="nonlinear"),
             FMSS_TOPIC.format(model="linear"), CONFLICT_TOPIC.format(model="nonlinear"),
             CONFLICT_TOPIC.format(model="linear")} <= seen
+    # and every seat of the default cabin
+    assert {"/" + contract.seat_topic(seat, "nonlinear") for seat in DEFAULT_SEATS} <= seen
 
 
 def test_result_bag_topics_match_the_estimator_topics(tmp_path):
