@@ -69,7 +69,7 @@ def test_pi_cannot_reach_the_aggressive_pitch_drb_at_pm_60():
 
 def test_pi_gains_on_an_integrator_channel_match_the_closed_form():
     # G = 1/s, K = kp (1 + z/s): PM 60 at w_c needs z = w_c tan(30 deg); |L(jw_c)| = 1
-    g = acah._pi_at_crossover((0.0,), 2.0, 60.0)
+    g = acah.pi_at_crossover((0.0,), 2.0, 60.0)
     z = 2.0 * np.tan(np.radians(30.0))
     assert g.ki / g.kp == pytest.approx(z, rel=1e-12)
     assert g.kp == pytest.approx(2.0 / np.hypot(1.0, z / 2.0), rel=1e-12)

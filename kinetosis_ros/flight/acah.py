@@ -146,22 +146,45 @@ def drp_db(gains, poles, extra=None):
 # Solving for the gains
 # --------------------------------------------------------------------------------------------
 
-def _pi_at_crossover(poles, omega_c, pm_deg):
-    """PI with gain crossover ``omega_c`` and phase margin ``pm_deg``; None if infeasible."""
-    phase_k = math.radians(pm_deg) - math.pi - _plant_phase(poles, omega_c)  # needed angle of K
+def _extra_phase_magnitude(extra, omega_c):
+    """Continuous phase (rad) and magnitude of the unmodelled dynamics at ``omega_c``; (0, 1)
+    without them."""
+    if extra is None:
+        return 0.0, 1.0
+    return extra.phase(omega_c), float(np.abs(extra.response(omega_c)))
+
+
+def required_controller_phase(poles, omega_c, pm_deg, extra=None):
+    """Angle of K(j w_c), rad, that gives the loop (with ``extra``) the phase margin ``pm_deg``
+    at the crossover ``w_c``: ``PM - 180 deg - arg G(j w_c) - arg extra(j w_c)``."""
+    extra_phase, _ = _extra_phase_magnitude(extra, omega_c)
+    return math.radians(pm_deg) - math.pi - _plant_phase(poles, omega_c) - extra_phase
+
+
+def pi_at_crossover(poles, omega_c, pm_deg, extra=None):
+    """PI with gain crossover ``omega_c`` and phase margin ``pm_deg``; None if infeasible.
+
+    ``extra`` (:class:`UnmodelledDynamics`) is part of the loop whose crossover and phase margin
+    are placed (loop shaping with the actuator and delay in the loop); None = the design model.
+    """
+    _, extra_mag = _extra_phase_magnitude(extra, omega_c)
+    phase_k = required_controller_phase(poles, omega_c, pm_deg, extra)
     # K = kp (1 + z/s): angle = -atan(z/omega), in (-90, 0) deg.
     if not (-math.pi / 2 < phase_k < 0):
         return None
     z = omega_c * math.tan(-phase_k)
-    mag = abs(1.0 + z / (1j * omega_c)) * abs(plant_response(poles, omega_c)[()])
+    mag = abs(1.0 + z / (1j * omega_c)) * abs(plant_response(poles, omega_c)[()]) * extra_mag
     kp = 1.0 / mag
     return Gains(kp=float(kp), ki=float(kp * z))
 
 
-def _pid_at_crossover(poles, omega_c, pm_deg, lead_ratio, tf_s):
-    """PID ``kd (s+z1)(s+z2)/(s (tf s+1))`` with z2 = lead_ratio * omega_c; None if infeasible."""
+def pid_at_crossover(poles, omega_c, pm_deg, lead_ratio, tf_s=TF_PID_S, extra=None):
+    """PID ``kd (s+z1)(s+z2)/(s (tf s+1))`` with z2 = lead_ratio * omega_c, gain crossover
+    ``omega_c`` and phase margin ``pm_deg`` (with ``extra`` in the loop, as
+    :func:`pi_at_crossover`); None if infeasible."""
+    _, extra_mag = _extra_phase_magnitude(extra, omega_c)
     z2 = lead_ratio * omega_c
-    phase_k = math.radians(pm_deg) - math.pi - _plant_phase(poles, omega_c)
+    phase_k = required_controller_phase(poles, omega_c, pm_deg, extra)
     # angle of K = atan(w/z1) + atan(w/z2) - 90 deg - atan(tf w)
     phase_z1 = phase_k + math.pi / 2 + math.atan(tf_s * omega_c) - math.atan(omega_c / z2)
     if not (0 < phase_z1 < math.pi / 2):
@@ -169,7 +192,7 @@ def _pid_at_crossover(poles, omega_c, pm_deg, lead_ratio, tf_s):
     z1 = omega_c / math.tan(phase_z1)
     s = 1j * omega_c
     k_shape = (s + z1) * (s + z2) / (s * (tf_s * s + 1.0))
-    kd = 1.0 / abs(k_shape * plant_response(poles, omega_c)[()])
+    kd = 1.0 / abs(k_shape * plant_response(poles, omega_c)[()] * extra_mag)
     return Gains(kp=float(kd * (z1 + z2)), ki=float(kd * z1 * z2), kd=float(kd), tf_s=float(tf_s))
 
 
@@ -206,7 +229,7 @@ def design_pi(poles, target_drb_rad_s, pm_deg=PM_TARGET_DEG):
 
 @functools.lru_cache(maxsize=512)
 def _design_pi_cached(poles, target_drb_rad_s, pm_deg):
-    return _solve_crossover_for_drb(lambda wc: _pi_at_crossover(poles, wc, pm_deg), poles,
+    return _solve_crossover_for_drb(lambda wc: pi_at_crossover(poles, wc, pm_deg), poles,
                                     target_drb_rad_s)
 
 
@@ -221,7 +244,7 @@ def _design_pid_cached(poles, target_drb_rad_s, pm_deg, tf_s):
     def design(log_ratio):
         ratio = math.exp(log_ratio)
         return _solve_crossover_for_drb(
-            lambda wc: _pid_at_crossover(poles, wc, pm_deg, ratio, tf_s), poles, target_drb_rad_s)
+            lambda wc: pid_at_crossover(poles, wc, pm_deg, ratio, tf_s), poles, target_drb_rad_s)
 
     def peak(log_ratio):
         try:
@@ -340,6 +363,16 @@ class UnmodelledDynamics:
             out = out * w * w / (s * s + 2.0 * z * w * s + w * w)
         return out
 
+    def phase(self, omega_rad_s):
+        """Continuous phase of :meth:`response`, rad: ``-omega delay`` plus the actuator's
+        angle in (-pi, 0) (no wrapping, whatever the delay)."""
+        omega = np.asarray(omega_rad_s, float)
+        out = -omega * self.delay_s
+        if self.has_actuator:
+            w, z = self.actuator_bandwidth_rad_s, self.actuator_damping
+            out = out - np.arctan2(2.0 * z * w * omega, w * w - omega * omega)
+        return out
+
     def transfer_function(self):
         """python-control state-space model: the actuator in series with the Pade [N/N] model
         of the delay as real second-order all-pass sections.  The sections are the unit-delay
@@ -380,18 +413,116 @@ def _pade_sections(delay_s, order=PADE_ORDER):
     return sections
 
 
-def evaluate_with(gains, poles, extra, axis=None):
-    """:func:`evaluate_loop` of the same gains with ``extra`` (:class:`UnmodelledDynamics`) in
-    the loop: margins from the exact frequency response (python-control FRD), DRB/DRP from
-    ``S = 1 / (1 + L)``, stability from the Pade model's closed-loop poles."""
+def loop_phase(gains, poles, omega_rad_s, extra=None):
+    """Continuous phase of L = K G (times ``extra``) at ``omega_rad_s``, rad: a sum of factor
+    angles, so crossings of -180 deg - k 360 deg are found without unwrapping."""
+    return _LoopFactors(gains, poles, extra).phase(omega_rad_s)
+
+
+class _LoopFactors:
+    """L = K G extra as factors (controller zeros, poles, roll-off, extra), for fast exact
+    magnitude and continuous phase at many frequencies."""
+
+    def __init__(self, gains, poles, extra=None):
+        num, _ = gains.numerator_denominator()
+        self.gains, self.extra = gains, extra
+        self.zeros = np.roots(num) if len(num) > 1 else np.zeros(0)
+        self.lead = float(num[0])
+        self.poles = np.asarray(poles, complex)
+
+    def phase(self, omega_rad_s):
+        omega = np.asarray(omega_rad_s, float)
+        jw = 1j * omega[..., None]
+        phase = (np.sum(np.angle(jw - self.zeros), axis=-1) + math.atan2(0.0, self.lead)
+                 - math.pi / 2 - np.arctan(self.gains.tf_s * omega)       # integrator, roll-off
+                 - np.sum(np.angle(jw - self.poles), axis=-1))
+        if self.extra is not None:
+            phase = phase + self.extra.phase(omega)
+        return phase
+
+    def log_magnitude(self, omega_rad_s):
+        omega = np.asarray(omega_rad_s, float)
+        jw = 1j * omega[..., None]
+        out = (np.sum(np.log(np.abs(jw - self.zeros)), axis=-1) + math.log(abs(self.lead))
+               - np.log(omega) - 0.5 * np.log1p((self.gains.tf_s * omega) ** 2)
+               - np.sum(np.log(np.abs(jw - self.poles)), axis=-1))
+        if self.extra is not None and self.extra.has_actuator:
+            out = out + np.log(np.abs(self.extra.response(omega)))
+        return out
+
+
+def loop_margins(gains, poles, extra=None, omega_rad_s=_OMEGA_GRID):
+    """Phase and gain margins of L = K G (times ``extra``, exact delay) from its frequency
+    response: every gain crossover (|L| = 1) and phase crossover (phase = -180 deg mod 360)
+    on the grid, refined by Brent on the exact response; like python-control's
+    ``stability_margins``, PM is the smallest in magnitude over the gain crossovers and GM the
+    one closest to 0 dB.  Returns the keys of :func:`_margins` (GM None = no phase crossover)."""
+    factors = _LoopFactors(gains, poles, extra)
+    log_mag = factors.log_magnitude
+
+    def phase_turns(w):                     # (phase + 180 deg) in turns: crossings at integers
+        return (factors.phase(w) + math.pi) / (2.0 * math.pi)
+
+    w = np.asarray(omega_rad_s, float)
+    lm, turns = log_mag(w), phase_turns(w)
+    gain_x = _refined_crossings(w, lm, log_mag)
+    pms = [math.degrees(2.0 * math.pi * (t - math.floor(t + 0.5)))
+           for t in (phase_turns(x) for x in gain_x)]
+    # A delay makes the phase cross -180 deg (mod 360) at every turn up the grid; only the
+    # crossings whose grid |L| is within 1 dB of the closest to 0 dB can hold the margin, so
+    # only those are refined.
+    k_turn = np.floor(turns)
+    cross = np.nonzero(k_turn[1:] != k_turn[:-1])[0]
+    gms, phase_x = [], []
+    if cross.size:
+        approx_db = np.abs(20.0 / math.log(10.0) * 0.5 * (lm[cross] + lm[cross + 1]))
+        for k in cross[approx_db <= approx_db.min() + 1.0]:
+            level = max(k_turn[k], k_turn[k + 1])
+            x = _refined_crossings(w[k:k + 2], turns[k:k + 2] - level,
+                                   lambda v, level=level: phase_turns(v) - level)[0]
+            phase_x.append(x)
+            gms.append(-20.0 * float(log_mag(x)) / math.log(10.0))
+    pm = min(pms, key=abs) if pms else math.inf
+    crossover = gain_x[pms.index(pm)] if pms else None
+    gm = min(gms, key=abs) if gms else None
+    return {
+        "pm_deg": float(pm),
+        "gm_db": gm,
+        "crossover_rad_s": crossover,
+        "phase_crossover_rad_s": phase_x[gms.index(gm)] if gms else None,
+        "delay_margin_s": math.radians(pm) / crossover if crossover else None,
+    }
+
+
+def _refined_crossings(w, values, fun):
+    """Frequencies where the sampled ``values`` change sign, each refined by Brent on
+    ``fun`` (log frequency)."""
+    out = []
+    signs = np.signbit(values)
+    for k in np.nonzero(signs[1:] != signs[:-1])[0]:
+        lo, hi = math.log(w[k]), math.log(w[k + 1])
+        out.append(math.exp(scipy.optimize.brentq(lambda x: float(fun(math.exp(x))), lo, hi,
+                                                  xtol=1e-12)))
+    return out
+
+
+def channel_closed_loop_stable(gains, poles, extra):
+    """Stability of one channel with ``extra`` in the loop, from the Pade model's closed-loop
+    poles (characteristic polynomial of the rational loop)."""
     import control
 
-    L = controller_response(gains, _OMEGA_GRID) * plant_response(poles, _OMEGA_GRID) \
-        * extra.response(_OMEGA_GRID)
-    out = _margins(control.stability_margins(control.frd(L, _OMEGA_GRID)))
     closed = control.feedback(loop_tf(gains, poles) * extra.transfer_function(), 1)
+    return bool(np.all(np.real(closed.poles()) < 0))
+
+
+def evaluate_with(gains, poles, extra, axis=None):
+    """:func:`evaluate_loop` of the same gains with ``extra`` (:class:`UnmodelledDynamics`) in
+    the loop: margins from the exact frequency response (:func:`loop_margins`; python-control's
+    FRD margins are the independent check of the tests), DRB/DRP from ``S = 1 / (1 + L)``,
+    stability from the Pade model's closed-loop poles."""
+    out = loop_margins(gains, poles, extra)
     out.update(drb_rad_s=drb_rad_s(gains, poles, extra=extra),
                drp_db=drp_db(gains, poles, extra=extra),
-               stable=bool(np.all(np.real(closed.poles()) < 0)))
+               stable=channel_closed_loop_stable(gains, poles, extra))
     out["ads33"] = _ads33_checks(out, axis)
     return out

@@ -29,6 +29,7 @@ The rigid-body states and their
 derivatives ``A x + B u`` become the kinetosis inputs through
 :func:`kinetosis_ros.models.frames.head_inputs_from_body_states` (SPEC §1).
 """
+import functools
 import math
 import time
 import zlib
@@ -55,7 +56,9 @@ class ClosedLoop:
     """Continuous closed loop ``X' = F X + G n`` with ``X = [x (9), xc, g (CETI gusts)]``.
 
     ``derivative_rows`` maps X to the plant state derivatives ``x' = A x + B u``;
-    ``control_rows`` maps X to the plant input u (%).
+    ``control_rows`` maps X to the plant input u (%, control deflections plus the
+    control-equivalent turbulence); ``deflection_rows`` to the control deflections alone (%,
+    at the rotor: after the actuator and delay when there are any): the control activity.
     """
 
     F: np.ndarray
@@ -64,6 +67,7 @@ class ClosedLoop:
     n_ceti: int
     derivative_rows: np.ndarray
     control_rows: np.ndarray
+    deflection_rows: np.ndarray = None
     name: str = ""
 
     @property
@@ -79,14 +83,17 @@ class ClosedLoop:
 
 
 def controller_state_space(gains):
-    """Minimal state space (Ac, Bc, Cc, Dc) of one channel controller."""
-    import control
+    """Minimal state space (Ac, Bc, Cc, Dc) of one channel controller (controllable canonical
+    form of scipy.signal.tf2ss: the matrices python-control's tf2ss gives without slycot, at a
+    fraction of the cost, which the synthesis's thousands of loops need)."""
+    import scipy.signal
 
     num, den = gains.numerator_denominator()
-    sys = control.tf2ss(control.tf(num, den))
-    return (np.atleast_2d(sys.A), np.atleast_2d(sys.B), np.atleast_2d(sys.C), np.atleast_2d(sys.D))
+    A, B, C, D = scipy.signal.tf2ss(num, den)
+    return (np.atleast_2d(A), np.atleast_2d(B), np.atleast_2d(C), np.atleast_2d(D))
 
 
+@functools.lru_cache(maxsize=16)
 def input_dynamics(unmodelled, n_inputs):
     """State space (Ae, Be, Ce, De) of :class:`~kinetosis_ros.flight.acah.UnmodelledDynamics`
     (actuator and Pade delay) on each of ``n_inputs`` control inputs; None if it is identity."""
@@ -139,6 +146,7 @@ def closed_loop(design, ceti, unmodelled=None):
         U[:, e] += Ce
         F[e] = Be @ U_cmd
         F[e, e] += Ae
+    deflection = U.copy()
     U[:, g] = Ct                                   # d = Ct g
     F[:N_PLANT, :N_PLANT] = A
     F[:N_PLANT] += B @ U
@@ -148,7 +156,7 @@ def closed_loop(design, ceti, unmodelled=None):
     G = np.zeros((n, ng))
     G[g] = Gt
     return ClosedLoop(F=F, G=G, n_controller=nc, n_ceti=ng, derivative_rows=F[:N_PLANT].copy(),
-                      control_rows=U, name=design.name)
+                      control_rows=U, deflection_rows=deflection, name=design.name)
 
 
 def van_loan(F, G, dt):
@@ -188,7 +196,7 @@ class DiscreteLoops:
 
     ``Phi`` (D, n, n); ``S_t`` (m, m) shared CETI noise root; ``H`` (D, n, m) conditional mean
     gain of the non-CETI noise given the CETI noise; ``S_r`` (D, n, n) root of its conditional
-    covariance; ``deriv`` (D, 9, n) and ``controls`` (D, 4, n) output maps; ``loop_index`` per
+    covariance; ``deriv`` (D, 9, n), ``controls`` and ``deflections`` (D, 4, n) output maps; ``loop_index`` per
     design, where its non-CETI states sit in the padded vector.
     """
 
@@ -198,6 +206,7 @@ class DiscreteLoops:
     S_r: np.ndarray
     deriv: np.ndarray
     controls: np.ndarray
+    deflections: np.ndarray
     ceti_index: np.ndarray
     dt_s: float
     names: tuple = field(default=())
@@ -231,6 +240,7 @@ def discretize(loops, dt_s):
     S_r = np.zeros((D, n, n))
     deriv = np.zeros((D, N_PLANT, n))
     controls = np.zeros((D, 4, n))
+    deflections = np.zeros((D, 4, n))
     # The CETI states are stored last in every padded vector so that their index is common.
     ceti_index = np.arange(n - m, n)
     loop_index = []
@@ -249,8 +259,9 @@ def discretize(loops, dt_s):
         loop_index.append(idx[r])
         deriv[i][:, idx] = loop.derivative_rows
         controls[i][:, idx] = loop.control_rows
+        deflections[i][:, idx] = loop.deflection_rows
     return DiscreteLoops(Phi=Phi, S_t=S_t, H=H, S_r=S_r, deriv=deriv, controls=controls,
-                         ceti_index=ceti_index, dt_s=float(dt_s),
+                         deflections=deflections, ceti_index=ceti_index, dt_s=float(dt_s),
                          names=tuple(loop.name for loop in loops), loop_index=tuple(loop_index))
 
 
@@ -386,7 +397,9 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
     seats = _SeatRuns(cabin, models, dt_s, gyro_derivative) if cabin is not None else None
     every = max(1, int(round(trace_every_s / dt_s)))
     traces = {k: [] for k in models}
-    sums = {"phi": 0.0, "theta": 0.0, "w": 0.0, "u_pct": 0.0, "conflict": 0.0}
+    sums = {"phi": 0.0, "theta": 0.0, "w": 0.0, "u_pct": 0.0, "conflict": 0.0,
+            "deflection": 0.0}
+    defl_rows = disc.deflections[:, None].swapaxes(-1, -2)
     fmss_last = {}
     done = 0
     sample0 = np.zeros((D * S, 1, N_PLANT))
@@ -418,6 +431,7 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
         sums["theta"] += np.sum(states[..., 7] ** 2, axis=-1)
         sums["w"] += np.sum(states[..., 2] ** 2, axis=-1)
         sums["u_pct"] += np.sum(np.sum(controls**2, axis=-1), axis=-1)
+        sums["deflection"] += np.sum(np.matmul(X, defl_rows) ** 2, axis=-2)
         done += T
         if progress is not None:
             progress(T * dt_s)
@@ -428,6 +442,7 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
         "w_mps": np.sqrt(sums["w"] / n_samples),
         "controls_pct": np.sqrt(sums["u_pct"] / n_steps),
         "conflict_mps2": np.sqrt(sums["conflict"] / n_samples),
+        "deflection_pct": np.sqrt(sums["deflection"] / n_steps),   # (D, S, 4) per control
     }
     trace = np.concatenate(traces["nonlinear"], axis=-1)
     return TurbulenceRun(

@@ -224,6 +224,26 @@ def head_inputs_from_body_states(states, state_derivatives, g=STANDARD_GRAVITY_M
     )
 
 
+def head_inputs_linear_map(g=G_MPS2):
+    """Matrix (9, 18) from ``[x, x']`` (body states u v w p q r phi theta psi and their
+    derivatives) to the head inputs ``[a_E, omega_E, g_E - (0, 0, -g)]`` linearised at level
+    hover: :func:`head_inputs_from_body_states` to first order (``a_f = (u' + g theta,
+    v' - g phi, w')``, ``g_E = (-g theta, -g phi, -g)``).  For covariance (Lyapunov) analyses of
+    linear loops; the nonlinear path is the reference (tested to first order)."""
+    M = np.zeros((9, 18))
+    a_body = np.zeros((3, 18))
+    a_body[:, 9:12] = np.eye(3)                 # u' v' w'
+    a_body[0, 7] = g                            # + g theta
+    a_body[1, 6] = -g                           # - g phi
+    M[0:3] = E_FROM_FRD @ a_body
+    M[3:6, 3:6] = E_FROM_FRD                    # omega_E = (p, -q, -r)
+    g_body = np.zeros((3, 18))
+    g_body[0, 7] = -g                           # g_f ~ g (-theta, phi, 1)
+    g_body[1, 6] = g
+    M[6:9] = E_FROM_FRD @ g_body
+    return M
+
+
 # --- quaternions (x, y, z, w), Hamilton convention, as in geometry_msgs/Quaternion -----------
 
 def rotation_matrix_from_quaternion(q_xyzw):

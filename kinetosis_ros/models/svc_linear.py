@@ -119,6 +119,49 @@ def analytic_matrices(params=None):
     return A_MS, B_head @ head_input_map(p.g_mps2)
 
 
+def hover_equilibrium_matrices(params=None, eps=1e-4):
+    """A (21x21), B (21x9) of the nonlinear model linearised about the upright, gravity-adapted
+    rest state (``v = v_hat = (0, 0, -g)``, :func:`~kinetosis_ros.models.svc_nonlinear.
+    equilibrium_state`), B for the head inputs ``(a_E, omega_E, g_E - (0, 0, -g))``.
+
+    Unlike the paper's point ``x = 0`` (:func:`jacobian_matrices`), this keeps the first-order
+    canal term ``-omega_s x v``: rotation enters the conflict, as it does in the nonlinear model
+    (module docstring).  Central differences of the right-hand side, which is at most quadratic
+    in the states and inputs, so they are exact up to rounding.
+    """
+    from kinetosis_ros.models.svc_nonlinear import equilibrium_state
+
+    p = params or SVCParams()
+    u0 = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -p.g_mps2])
+    x0 = equilibrium_state(u0[0:3], u0[3:6], u0[6:9], p)
+
+    def f(x, u):
+        return rhs_numpy(x[None], u[None, 0:3], u[None, 3:6], u[None, 6:9], p)[0]
+
+    A = np.column_stack([(f(x0 + eps * e, u0) - f(x0 - eps * e, u0)) / (2 * eps)
+                         for e in np.eye(N_STATES)])
+    B = np.column_stack([(f(x0, u0 + eps * e) - f(x0, u0 - eps * e)) / (2 * eps)
+                         for e in np.eye(9)])
+    return A, B
+
+
+def observable_conflict_model(A, B, tol=1e-9):
+    """The part of ``(A, B, C = conflict)`` the conflict sees: ``(A_o, B_o, C_o)`` on an
+    orthonormal basis of the observable subspace.  At the hover equilibrium the integrated
+    deviations have neutral modes that the rates drive but the conflict never sees; dropping
+    them leaves a stable model whose stationary covariance exists."""
+    C = output_matrix()
+    basis = np.zeros((0, A.shape[0]))
+    rows = C
+    while rows.shape[0]:              # block Krylov on A^T, orthonormalised (Arnoldi)
+        rows = rows - (rows @ basis.T) @ basis
+        u, sv, vt = np.linalg.svd(rows, full_matrices=False)
+        new = vt[sv > tol * max(1.0, np.abs(A).max())]
+        basis = np.vstack([basis, new])
+        rows = new @ A
+    return basis @ A @ basis.T, basis @ B, C @ basis.T
+
+
 def output_matrix():
     """C (3x21): conflict dv = v - v_hat."""
     C = np.zeros((3, N_STATES))

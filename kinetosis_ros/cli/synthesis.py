@@ -1,0 +1,241 @@
+"""``kinetosis synthesize``: the ACAH gains with the least kinetosis that keep every margin with
+the actuator and delay in the loop (issue 11).  Thin wrapper over
+:mod:`kinetosis_ros.flight.synthesis`."""
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kinetosis_ros.cli.common import emit_json, progress
+from kinetosis_ros.errors import InputError
+from kinetosis_ros.flight.acah import UnmodelledDynamics
+from kinetosis_ros.flight.decoupling import AXES
+from kinetosis_ros.flight.study import DEFAULT_DT_S
+from kinetosis_ros.flight.turbulence import W20_KT
+
+EXAMPLE = """example:
+  kinetosis synthesize --delay 0.1 --actuator-bandwidth 40 --out gains.yaml
+  kinetosis graph --duration 60 --lockstep --params-file gains.yaml
+"""
+
+
+def register(subparsers):
+    from kinetosis_ros.flight import synthesis as core
+
+    p = subparsers.add_parser(
+        "synthesize", help="kinetosis-optimal ACAH gains under margin, ADS-33 and activity limits",
+        description="Find the roll/pitch ACAH gains that minimise the paired mean 20-minute "
+                    "FMSS of the study (same CETI seeds as `kinetosis study`) while the whole "
+                    "MIMO loop is stable and every loop keeps PM, GM, DRB and DRP with the "
+                    "actuator and delay in the loop, and no control moves more than "
+                    "--rms-factor times the `new` preset's.  Search: differential evolution + "
+                    "COBYLA on a covariance surrogate; answer confirmed by the nonlinear study "
+                    "against the presets.",
+        epilog=EXAMPLE, formatter_class=_Formatter)
+    g = p.add_argument_group("vehicle dynamics the design model leaves out")
+    g.add_argument("--delay", type=float, default=None, metavar="S",
+                   help="pure time delay on every control input, s (default: none)")
+    g.add_argument("--actuator-bandwidth", type=float, default=None, metavar="RAD_S",
+                   help="second-order actuator natural frequency, rad/s (default: none)")
+    g.add_argument("--actuator-damping", type=float, default=0.7, metavar="ZETA",
+                   help="actuator damping ratio (default 0.7)")
+    g = p.add_argument_group("constraints")
+    g.add_argument("--pm-min", type=float, default=core.SynthesisProblem.pm_min_deg, metavar="DEG",
+                   help="minimum phase margin of every loop, deg (default 45)")
+    g.add_argument("--gm-min", type=float, default=core.SynthesisProblem.gm_min_db, metavar="DB",
+                   help="minimum gain margin of every loop, dB (default 6)")
+    g.add_argument("--rms-factor", type=float, default=core.DEFAULT_RMS_FACTOR, metavar="F",
+                   help="rms of every control at most F x the `new` preset's (default 2; "
+                        "inf: no limit)")
+    g = p.add_argument_group("problem")
+    g.add_argument("--controller", type=str.upper, choices=("PI", "PID"), default="PID",
+                   help="roll/pitch controller, pi or pid (default pid)")
+    g.add_argument("--free", default="roll,pitch", metavar="AXES",
+                   help="axes whose gains are decision variables (default roll,pitch; heave and "
+                        "yaw stay at the `new` design unless listed)")
+    g.add_argument("--model", choices=core.MODELS, default="paper",
+                   help="kinetosis model (default paper; in1 once it is available)")
+    g.add_argument("--turbulence", choices=tuple(W20_KT), default="medium",
+                   help="CETI level (default medium)")
+    g.add_argument("--seeds", type=int, default=4, help="turbulence seeds 0..N-1 (default 4)")
+    g.add_argument("--duration", type=float, default=1200.0, metavar="S",
+                   help="exposure, s (default 1200)")
+    g.add_argument("--dt", type=float, default=DEFAULT_DT_S, metavar="S",
+                   help=f"study sample interval, s (default {DEFAULT_DT_S})")
+    g.add_argument("--maxiter", type=int, default=core.DE_MAXITER,
+                   help=f"differential-evolution generations (default {core.DE_MAXITER})")
+    g = p.add_argument_group("output")
+    g.add_argument("--out", metavar="GAINS.yaml",
+                   help="write a ROS 2 parameter file for acah_controller")
+    g.add_argument("--pareto", metavar="FIG.png", nargs="?", const="pareto.png",
+                   help="also trace FMSS against control activity and PM (figure + table; "
+                        "default file pareto.png)")
+    g.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(func=cmd_synthesize)
+
+
+class _Formatter(__import__("argparse").RawDescriptionHelpFormatter):
+    pass
+
+
+def problem_from_args(args):
+    from kinetosis_ros.flight.synthesis import SynthesisProblem
+
+    if args.delay is not None and not (math.isfinite(args.delay) and args.delay >= 0):
+        raise InputError(f"--delay must be a non-negative number of seconds, got {args.delay}")
+    if not (math.isfinite(args.pm_min) and 0.0 <= args.pm_min < 90.0):
+        raise InputError(f"--pm-min must be in [0, 90) deg, got {args.pm_min}")
+    unmodelled = None
+    if args.delay is not None or args.actuator_bandwidth is not None:
+        unmodelled = UnmodelledDynamics(
+            actuator_bandwidth_rad_s=(math.inf if args.actuator_bandwidth is None
+                                      else args.actuator_bandwidth),
+            actuator_damping=args.actuator_damping, delay_s=args.delay or 0.0)
+    free = tuple(a.strip() for a in args.free.split(",") if a.strip())
+    return SynthesisProblem(
+        unmodelled=unmodelled, turbulence=args.turbulence, seeds=args.seeds,
+        duration_s=args.duration, dt_s=args.dt, pm_min_deg=args.pm_min, gm_min_db=args.gm_min,
+        controller=args.controller, free_axes=free, rms_factor=args.rms_factor,
+        model=args.model, maxiter=args.maxiter)
+
+
+def cmd_synthesize(args):
+    from kinetosis_ros.flight import synthesis as core
+
+    t0 = time.perf_counter()
+    problem = problem_from_args(args)
+    if args.out:
+        _check_writable(args.out)
+    with progress(total=problem.maxiter + round(problem.duration_s), desc="synthesize") as bar:
+        try:
+            doc = core.synthesize(problem, progress=lambda n: bar.update(round(n)),
+                                  stage=lambda text: bar.set_description(text[:40]))
+        except core.SynthesisError as exc:
+            if args.json and exc.document is not None:
+                exc.document["wall_s"] = time.perf_counter() - t0
+                emit_json({**exc.document, "error": str(exc)})
+            raise
+    evaluator = doc.pop("_evaluator")
+    if args.pareto:
+        doc["pareto"] = core.pareto(problem, evaluator)
+        plot_pareto(args.pareto, doc["pareto"], doc)
+        doc["pareto"]["plot"] = args.pareto
+    if args.out:
+        write_parameter_file(args.out, doc)
+        doc["out"] = args.out
+    doc["wall_s"] = time.perf_counter() - t0
+    if args.json:
+        emit_json(doc)
+        return 0
+    print_summary(doc)
+    return 0
+
+
+def _check_writable(path):
+    parent = Path(path).resolve().parent
+    if not parent.is_dir():
+        raise InputError(f"--out {path}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"--out {path}: directory {parent} is not writable")
+
+
+def write_parameter_file(path, doc):
+    """ROS 2 parameter file for ``acah_controller`` (written whole or not at all)."""
+    from kinetosis_ros.flight.synthesis import acah_parameters
+
+    params = acah_parameters(doc)
+    lines = [f"# kinetosis synthesize: {doc['problem']}",
+             f"# study FMSS {doc['fmss_final_mean']:.4g} (seeds {doc['problem']['seeds']}), "
+             f"surrogate {doc['surrogate']['fmss_final']:.4g}",
+             "acah_controller:", "  ros__parameters:"]
+    for name, value in params.items():
+        if isinstance(value, list):
+            value = "[" + ", ".join(repr(float(v)) for v in value) + "]"
+        elif isinstance(value, str):
+            value = f"'{value}'"
+        lines.append(f"    {name}: {value}")
+    tmp = Path(f"{path}.tmp{os.getpid()}")
+    tmp.write_text("\n".join(lines) + "\n")
+    os.replace(tmp, path)
+
+
+def print_summary(doc):
+    u = doc["problem"]["unmodelled_dynamics"]
+    setting = ("no actuator, no delay" if u is None else
+               f"actuator {u['actuator_bandwidth_rad_s'] or 'none'} rad/s, delay {u['delay_s']:g} s")
+    print(f"synthesised ACAH ({doc['problem']['controller']} roll/pitch; {setting}; "
+          f"{doc['evaluations']} evaluations, {doc['wall_s']:.0f} s)")
+    print(f"{'axis':6} {'ctrl':4} {'kp':>9} {'ki':>9} {'kd':>8} {'DRB':>6} {'DRP dB':>6} "
+          f"{'PM':>5} {'GM dB':>6} {'DM s':>6}")
+    for axis in AXES:
+        a = doc["design"][axis]
+        gm = "inf" if a["gm_db"] is None else f"{a['gm_db']:.1f}"
+        dm = "-" if a["delay_margin_s"] is None else f"{a['delay_margin_s']:.3f}"
+        print(f"{axis:6} {a['controller']:4} {a['kp']:9.3f} {a['ki']:9.3f} {a['kd']:8.3f} "
+              f"{a['drb_rad_s']:6.3f} {a['drp_db']:6.2f} {a['pm_deg']:5.1f} {gm:>6} {dm:>6}")
+    print("constraints:")
+    for row in doc["constraints"]:
+        v = "inf" if row["value"] is None else f"{row['value']:.4g}"
+        print(f"  {row['name']:34} {v:>9} limit {row['limit']:.4g}  {'ok' if row['ok'] else 'VIOLATED'}")
+    s = doc["surrogate"]
+    print(f"FMSS after {doc['problem']['duration_s']:g} s: {doc['fmss_final_mean']:.4f} +- "
+          f"{doc['fmss_final_std']:.4f} (nonlinear study), surrogate {s['fmss_final']:.4f} "
+          f"({100 * s['relative_error_vs_nonlinear']:+.1f} %)")
+    for name, p in doc["presets"].items():
+        f = "unstable" if p["fmss_final_mean"] is None else f"{p['fmss_final_mean']:.4f}"
+        state = "feasible" if p["feasible"] else "violates " + ", ".join(p["violated"])
+        lower = p.get("synthesised_lower_on_every_seed")
+        print(f"  {name:10} FMSS {f:>8}  {state}"
+              + ("" if lower is None else f"; synthesised lower on every seed: {lower}"))
+    r = doc["reduction_pct"]
+    print("reduction: " + ", ".join(f"{k} {v:.1f} %" for k, v in r.items() if v is not None))
+    if "pareto" in doc:
+        print_pareto(doc["pareto"])
+    if "out" in doc:
+        print(f"parameters for acah_controller: {doc['out']}")
+
+
+def print_pareto(front):
+    print(f"Pareto front (surrogate FMSS vs control activity; {front['plot']}):")
+    print(f"  {'rms factor':>10} {'FMSS':>8} {'max rms/new':>11} {'min PM':>7}")
+    for row in front["activity"]:
+        print(f"  {row['rms_factor']:10.3g} {row['fmss_surrogate']:8.4f} "
+              f"{row['max_rms_ratio']:11.3f} {row['min_pm_deg']:7.1f}")
+
+
+def plot_pareto(path, front, doc):
+    from kinetosis_ros.cli.common import matplotlib_pyplot
+
+    plt = matplotlib_pyplot()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    pts = np.array(front["cloud"])
+    if pts.size:
+        a.scatter(pts[:, 1], pts[:, 0], s=4, color="0.75", label="feasible evaluations")
+        b.scatter(pts[:, 2], pts[:, 0], s=4, color="0.75", label="feasible evaluations")
+    act = front["activity"]
+    a.plot([r["max_rms_ratio"] for r in act], [r["fmss_surrogate"] for r in act], "o-",
+           label="front (min FMSS at each activity limit)")
+    pm = front["phase_margin"]
+    b.plot([r["min_pm_deg"] for r in pm], [r["fmss_surrogate"] for r in pm], "o-",
+           label="front (min FMSS at each PM limit)")
+    for name, p in doc["presets"].items():
+        if p.get("fmss_surrogate") is not None:
+            a.axhline(p["fmss_surrogate"], ls=":", lw=1, color="k")
+            a.text(a.get_xlim()[0], p["fmss_surrogate"], f" {name}", fontsize=7, va="bottom")
+    a.set_xlabel("max over controls of rms / rms of `new`")
+    b.set_xlabel("smallest phase margin of the four loops (deg)")
+    for ax in (a, b):
+        ax.set_ylabel("expected final FMSS (surrogate)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("Kinetosis-optimal ACAH: FMSS against control activity and phase margin")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("run as: kinetosis synthesize")

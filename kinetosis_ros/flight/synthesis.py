@@ -1,0 +1,762 @@
+"""Kinetosis-optimal ACAH synthesis: the attitude gains with the least FMSS whose loop stays robust
+with the actuator and the delay the vehicle actually has (issue 11).
+
+Problem
+-------
+minimise   paired mean final FMSS of the 20-minute study (same CETI seeds as ``kinetosis study``)
+subject to, all with the actuator and the delay in the loop (:class:`acah.UnmodelledDynamics`):
+
+* the whole MIMO loop (plant, Falb-Wolovich decoupling, controllers, actuator, Pade delay on every
+  input) stable: every pole of :func:`study.closed_loop` in the open left half plane;
+* per loop PM >= ``pm_min_deg`` and GM >= ``gm_min_db`` from the exact-delay frequency response
+  (:func:`acah.loop_margins`);
+* the ADS-33 hover limits ``kinetosis design`` checks: DRB roll >= 0.9, pitch >= 0.5 rad/s and
+  DRP <= 5 dB per loop (:data:`acah.ADS33_LIMITS`, from ``S = 1/(1 + L)`` with the same dynamics);
+* control activity: the rms of every control deflection at most ``rms_factor`` times that of the
+  ``new`` preset under the same turbulence and unmodelled dynamics.
+
+Decision variables (why this parameterisation)
+----------------------------------------------
+Per free axis (roll and pitch by default): the gain crossover ``w_c`` (log scale) and the phase
+margin at it, *with the actuator and delay in the loop*, and for a PID where the lead zero's
+part of the phase lead lies in its feasible range (``lead_share``); the gains follow in closed form (:func:`acah.pi_at_crossover`,
+:func:`acah.pid_at_crossover`, the loop-shaping conditions ``|L(j w_c)| = 1`` and
+``arg L(j w_c) = PM - 180 deg``).  Raw kp/ki/kd span three decades and are strongly correlated
+(a good PID sits on a thin ridge of kd/kp/ki); crossover and PM are what the FMSS and the
+robustness respond to, nearly independently: the FMSS falls with bandwidth, the margins fall with
+crossover and rise with PM.  The PM bound is then (up to secondary crossovers, which the exact
+check still catches) a box bound, and every box point is a well-defined controller or none.
+
+Objective: a surrogate for the search, the nonlinear study for the answer
+-------------------------------------------------------------------------
+The search minimises :class:`Surrogate`: the expected final FMSS of the kinetosis model
+linearised about its gravity-adapted hover equilibrium (which keeps the canal term that the
+paper's ``x = 0`` linearisation drops), driven by the closed loop under CETI.  The stationary
+covariance of loop and kinetosis states is one Lyapunov equation (the closed-loop spectra
+integrated exactly); with ``dv ~ N(0, Sigma)`` and the Hill exponent 2, the expected Hill value
+is the one-dimensional integral
+
+    E[h] = 1 - int_0^inf e^-t prod_i (1 + 2 t lambda_i / b^2)^(-1/2) dt     (lambda_i: eig Sigma)
+
+(Gauss-Laguerre, 64 nodes), and the lag ``P/(tau_I s + 1)^2`` from rest gives
+``FMSS(T) = P E[h] (1 - e^(-T/tau_I) (1 + T/tau_I))``.  The same Lyapunov solution gives every
+control deflection's rms.  The optimiser is scipy's ``differential_evolution`` (global,
+feasibility rules for the constraints, seeded so the answer is reproducible) followed by a local
+polish (COBYLA from the best member).  The result is then run through the nonlinear study with the
+presets on the same seeds (paired), and the JSON shows both numbers.
+"""
+import functools
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from kinetosis_ros.errors import InputError
+from kinetosis_ros.flight import acah
+from kinetosis_ros.flight.decoupling import AXES, falb_wolovich
+from kinetosis_ros.flight.design import (CONTROLLER_KIND, PRESETS, ACAHDesign, design_preset)
+from kinetosis_ros.flight.plant import westland_lynx_hover
+from kinetosis_ros.flight.study import (DEFAULT_DT_S, DEFAULT_DURATION_S, N_PLANT, closed_loop,
+                                        simulate_fmss)
+from kinetosis_ros.flight.turbulence import W20_KT, ceti_table
+
+SYNTHESISED = "synthesised"
+"""Name of the synthesised design (also the key of its loop-noise stream in the study)."""
+RMS_REFERENCE = "new"
+"""Preset whose control activity, times ``rms_factor``, bounds the synthesised design's."""
+DEFAULT_RMS_FACTOR = 2.0
+CROSSOVER_BOUNDS_RAD_S = (0.2, 15.0)
+"""Search range of the gain crossover, rad/s: below every ADS-33 DRB limit to above the
+aggressive design's (~7 rad/s) and the 0.1 s delay's phase limit (~8 rad/s)."""
+LEAD_SHARE_BOUNDS = (0.0, 1.0)
+"""PID: where the lead zero's phase lies in its feasible range (:meth:`Parameterisation._axis_gains`)."""
+PM_MAX_DEG = 89.0
+"""Upper end of the phase-margin search range."""
+MODELS = ("paper", "in1")
+DE_POPSIZE = 10
+DE_MAXITER = 40
+DE_SEED = 11
+"""Differential evolution: population per dimension, generations, seed (reproducible)."""
+_LAGUERRE = np.polynomial.laguerre.laggauss(64)
+
+
+@dataclass(frozen=True)
+class SynthesisProblem:
+    """What ``kinetosis synthesize`` solves; defaults as the command's."""
+
+    unmodelled: acah.UnmodelledDynamics = None
+    turbulence: str = "medium"
+    seeds: int = 4
+    duration_s: float = DEFAULT_DURATION_S
+    dt_s: float = DEFAULT_DT_S
+    pm_min_deg: float = acah.ADS33_LIMITS["pm_min_deg"]
+    gm_min_db: float = acah.ADS33_LIMITS["gm_min_db"]
+    controller: str = "PID"
+    free_axes: tuple = ("roll", "pitch")
+    rms_factor: float = DEFAULT_RMS_FACTOR
+    model: str = "paper"
+    maxiter: int = DE_MAXITER
+    popsize: int = DE_POPSIZE
+
+    def __post_init__(self):
+        if self.turbulence not in W20_KT:
+            raise InputError(f"turbulence must be one of {', '.join(W20_KT)}, got {self.turbulence!r}")
+        if not (isinstance(self.seeds, int) and self.seeds >= 1):
+            raise InputError(f"seeds must be at least 1, got {self.seeds}")
+        for name in ("duration_s", "dt_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise InputError(f"{name} must be positive, got {value}")
+        if self.dt_s > self.duration_s:
+            raise InputError("the sample interval must not exceed the duration")
+        if not (0.0 <= self.pm_min_deg < 90.0):
+            raise InputError(f"the minimum phase margin must be in [0, 90) deg, got {self.pm_min_deg}")
+        if not (math.isfinite(self.gm_min_db) and 0.0 <= self.gm_min_db <= 60.0):
+            raise InputError(f"the minimum gain margin must be in [0, 60] dB, got {self.gm_min_db}")
+        if self.controller not in ("PI", "PID"):
+            raise InputError(f"controller must be PI or PID, got {self.controller!r}")
+        bad = [a for a in self.free_axes if a not in AXES]
+        if bad or not self.free_axes or len(set(self.free_axes)) != len(self.free_axes):
+            raise InputError(f"free axes must be distinct names of {', '.join(AXES)}, got "
+                             f"{', '.join(self.free_axes) or 'none'}")
+        if not (self.rms_factor > 0):
+            raise InputError(f"the control-activity factor must be > 0 (inf: no limit), got "
+                             f"{self.rms_factor}")
+        if self.model not in MODELS:
+            raise InputError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
+        if self.model != "paper":
+            raise InputError(f"model {self.model!r} is not available yet: only 'paper' (the "
+                             "paper-calibrated 6-DOF SVC model)")
+        if self.maxiter < 1 or self.popsize < 2:
+            raise InputError("maxiter must be >= 1 and popsize >= 2")
+
+    def kind(self, axis):
+        """Controller of a free axis: the requested one for roll/pitch, PI for heave/yaw."""
+        return self.controller if axis in ("roll", "pitch") else "PI"
+
+    def to_dict(self):
+        return {"unmodelled_dynamics": None if self.unmodelled is None else self.unmodelled.to_dict(),
+                "turbulence": self.turbulence, "seeds": list(range(self.seeds)),
+                "duration_s": self.duration_s, "dt_s": self.dt_s,
+                "pm_min_deg": self.pm_min_deg, "gm_min_db": self.gm_min_db,
+                "controller": self.controller, "free_axes": list(self.free_axes),
+                "rms_factor": None if math.isinf(self.rms_factor) else self.rms_factor,
+                "model": self.model}
+
+
+# --------------------------------------------------------------------------------------------
+# Parameterisation: crossover, phase margin (and lead share) per free axis -> gains
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Parameterisation:
+    """Maps the unit box of the optimiser to per-axis loop-shaping parameters and gains."""
+
+    problem: SynthesisProblem
+    poles: dict
+
+    @property
+    def names(self):
+        out = []
+        for axis in self.problem.free_axes:
+            out += [f"{axis}.crossover_rad_s", f"{axis}.pm_deg"]
+            if self.problem.kind(axis) == "PID":
+                out.append(f"{axis}.lead_share")
+        return tuple(out)
+
+    def bounds(self):
+        """Natural-unit bounds per variable (crossover on a log scale)."""
+        pm_lo = self.problem.pm_min_deg
+        out = []
+        for name in self.names:
+            if name.endswith("crossover_rad_s"):
+                out.append(tuple(math.log10(b) for b in CROSSOVER_BOUNDS_RAD_S))
+            elif name.endswith("pm_deg"):
+                out.append((pm_lo, max(PM_MAX_DEG, pm_lo + 0.5)))
+            else:
+                out.append(LEAD_SHARE_BOUNDS)
+        return np.array(out)
+
+    def natural(self, unit):
+        """Unit box -> per-axis dict of (crossover rad/s, PM deg, lead share or None)."""
+        b = self.bounds()
+        v = b[:, 0] + np.clip(np.asarray(unit, float), 0.0, 1.0) * (b[:, 1] - b[:, 0])
+        out, k = {}, 0
+        for axis in self.problem.free_axes:
+            wc, pm = 10.0 ** v[k], v[k + 1]
+            k += 2
+            share = None
+            if self.problem.kind(axis) == "PID":
+                share = float(v[k])
+                k += 1
+            out[axis] = (float(wc), float(pm), share)
+        return out
+
+    def unit(self, natural):
+        """Inverse of :meth:`natural`."""
+        b = self.bounds()
+        v = []
+        for axis in self.problem.free_axes:
+            wc, pm, share = natural[axis]
+            v += [math.log10(wc), pm]
+            if self.problem.kind(axis) == "PID":
+                v.append(share)
+        return np.clip((np.array(v) - b[:, 0]) / (b[:, 1] - b[:, 0]), 0.0, 1.0)
+
+    def gains(self, unit):
+        """(gains of the free axes or None, shortfall): None when a box point has no controller
+        of its kind; ``shortfall`` (>= 0, rad) is how far the phase the controller would have
+        to supply lies outside what it can, summed over the axes (guides the search back)."""
+        out, shortfall = {}, 0.0
+        for axis, (wc, pm, share) in self.natural(unit).items():
+            g, short = self._axis_gains(axis, wc, pm, share)
+            shortfall += short
+            out[axis] = g
+        if shortfall > 0 or any(g is None for g in out.values()):
+            return None, max(shortfall, 1e-3)
+        return out, 0.0
+
+    def _axis_gains(self, axis, wc, pm, share):
+        """PI: the phase must lie in (-90, 0) deg.  PID ``kd (s+z1)(s+z2)/(s (tf s+1))``: the
+        zeros supply ``theta = arg K + 90 deg + atan(tf w_c)`` in (0, 180) deg between them;
+        ``share`` in (0, 1) places the lead zero's part ``theta2 = atan(w_c / z2)`` within its
+        feasible range, so every point with a feasible phase is a controller."""
+        extra, poles = self.problem.unmodelled, self.poles[axis]
+        phase_k = acah.required_controller_phase(poles, wc, pm, extra)
+        if share is None:
+            short = max(0.0, phase_k, -math.pi / 2 - phase_k)
+            return (acah.pi_at_crossover(poles, wc, pm, extra) if short == 0 else None), short
+        theta = phase_k + math.pi / 2 + math.atan(acah.TF_PID_S * wc)
+        short = max(0.0, -theta, theta - math.pi)
+        if short > 0:
+            return None, short
+        lo, hi = max(0.0, theta - math.pi / 2), min(math.pi / 2, theta)
+        theta2 = lo + share * (hi - lo)
+        theta2 = min(max(theta2, 1e-6), math.pi / 2 - 1e-6)
+        ratio = 1.0 / math.tan(theta2)
+        return acah.pid_at_crossover(poles, wc, pm, ratio, extra=extra), 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# Surrogate: expected FMSS of the hover-linearised kinetosis model, exactly integrated
+# --------------------------------------------------------------------------------------------
+
+def expected_hill(eigenvalues, b, n=2.0):
+    """E[h(|dv|)] for ``dv ~ N(0, Sigma)`` with ``eigenvalues`` of Sigma, Hill ``h = s/(1+s)``,
+    ``s = (|dv|/b)^n``.  n = 2: the Laplace-transform identity of the module docstring
+    (Gauss-Laguerre); other n: Gauss-Hermite cubature on the principal axes."""
+    lam = np.clip(np.asarray(eigenvalues, float), 0.0, None)
+    if n == 2.0:
+        t, w = _LAGUERRE
+        return float(1.0 - np.sum(w * np.prod((1.0 + 2.0 * t[:, None] * lam / b**2) ** -0.5,
+                                              axis=1)))
+    x, w = np.polynomial.hermite_e.hermegauss(24)
+    grids = np.meshgrid(*([x] * lam.size), indexing="ij")
+    weights = np.prod(np.meshgrid(*([w] * lam.size), indexing="ij"), axis=0)
+    r2 = sum(g**2 * li for g, li in zip(grids, lam))
+    s = (np.sqrt(r2) / b) ** n
+    return float(np.sum(weights * s / (1.0 + s)) / np.sum(weights))
+
+
+def lag_gain(duration_s, tau_I_s):
+    """Step response of ``1/(tau_I s + 1)^2`` at ``duration_s``: ``1 - e^-x (1 + x)``."""
+    x = duration_s / tau_I_s
+    return 1.0 - math.exp(-x) * (1.0 + x)
+
+
+class Surrogate:
+    """Stationary closed-loop + kinetosis covariance of a design (module docstring)."""
+
+    def __init__(self, ceti, unmodelled=None, params=None, duration_s=DEFAULT_DURATION_S):
+        from kinetosis_ros.models.frames import head_inputs_linear_map
+        from kinetosis_ros.models.parameters import SVCParams
+        from kinetosis_ros.models.svc_linear import (hover_equilibrium_matrices,
+                                                     observable_conflict_model)
+
+        self.params = params or SVCParams()
+        self.ceti, self.unmodelled, self.duration_s = ceti, unmodelled, float(duration_s)
+        A, B = hover_equilibrium_matrices(self.params)
+        self.A_k, self.B_k, self.C_k = observable_conflict_model(A, B)
+        self.head_map = head_inputs_linear_map(self.params.g_mps2)
+        sev = self.params.severity
+        self.scale = sev.P * lag_gain(self.duration_s, sev.tau_I_s)
+
+    def evaluate(self, design, loop=None):
+        """dict: ``stable``, ``max_real_pole_rad_s`` and, when stable, ``fmss`` (expected final
+        FMSS), ``conflict_rms_mps2`` (principal axes) and ``deflection_rms_pct`` (per control)."""
+        loop = loop or closed_loop(design, self.ceti, self.unmodelled)
+        n, nk = loop.n, self.A_k.shape[0]
+        body = slice(0, loop.n - loop.n_ceti)
+        max_real = float(np.linalg.eigvals(loop.F[body, body]).real.max())
+        out = {"stable": max_real < 0, "max_real_pole_rad_s": max_real}
+        if not out["stable"]:
+            return out
+        states_and_derivatives = np.vstack([np.eye(N_PLANT, n), loop.derivative_rows])
+        Z = np.zeros((n + nk, n + nk))
+        Z[:n, :n] = loop.F
+        Z[n:, :n] = self.B_k @ self.head_map @ states_and_derivatives
+        Z[n:, n:] = self.A_k
+        G = np.vstack([loop.G, np.zeros((nk, loop.G.shape[1]))])
+        P = scipy.linalg.solve_continuous_lyapunov(Z, -G @ G.T)
+        sigma = self.C_k @ P[n:, n:] @ self.C_k.T
+        lam = np.linalg.eigvalsh(0.5 * (sigma + sigma.T))
+        sev = self.params.severity
+        out["fmss"] = self.scale * expected_hill(lam, sev.b_mps2, sev.n)
+        out["conflict_rms_mps2"] = np.sqrt(np.clip(lam, 0.0, None))
+        D = loop.deflection_rows
+        out["deflection_rms_pct"] = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", D, P[:n, :n], D),
+                                                    0.0, None))
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Constraints
+# --------------------------------------------------------------------------------------------
+
+def loop_constraints(design, problem):
+    """Per-loop metrics with the unmodelled dynamics in the loop (fast path of the search:
+    margins, DRB, DRP; the per-channel Pade stability is left to the whole-loop check)."""
+    return {axis: _loop_metrics(design.gains[axis], tuple(design.channel_poles(axis)),
+                                problem.unmodelled) for axis in AXES}
+
+
+@functools.lru_cache(maxsize=64)
+def _loop_metrics(gains, poles, extra):
+    """(cached: the fixed axes recur at every point of the search)"""
+    m = acah.loop_margins(gains, poles, extra)
+    m["drb_rad_s"] = acah.drb_rad_s(gains, poles, extra=extra)
+    m["drp_db"] = acah.drp_db(gains, poles, extra=extra)
+    return m
+
+
+def constraint_rows(loops, mimo_max_real, rms, rms_limit, problem):
+    """The constraint table ``[{name, value, limit, ok, kind}]`` (kind: min or max);
+    ``rms``/``rms_limit`` per control (None when the loop is unstable)."""
+    from kinetosis_ros.flight.plant import CONTROL_NAMES
+
+    lim = acah.ADS33_LIMITS
+    rows = [{"name": "mimo_stable_max_real_pole_rad_s", "value": mimo_max_real, "limit": 0.0,
+             "kind": "max_strict"}]
+    for axis in AXES:
+        m = loops[axis]
+        rows.append({"name": f"pm_{axis}_deg", "value": m["pm_deg"], "limit": problem.pm_min_deg,
+                     "kind": "min"})
+        rows.append({"name": f"gm_{axis}_db", "value": m["gm_db"], "limit": problem.gm_min_db,
+                     "kind": "min"})
+        if axis in ("roll", "pitch"):
+            rows.append({"name": f"drb_{axis}_rad_s", "value": m["drb_rad_s"],
+                         "limit": lim[f"drb_{axis}_min_rad_s"], "kind": "min"})
+        rows.append({"name": f"drp_{axis}_db", "value": m["drp_db"], "limit": lim["drp_max_db"],
+                     "kind": "max"})
+    if not math.isinf(problem.rms_factor):
+        for i, name in enumerate(CONTROL_NAMES):
+            rows.append({"name": f"rms_{name}_pct",
+                         "value": None if rms is None else float(rms[i]),
+                         "limit": float(rms_limit[i]), "kind": "max"})
+    for row in rows:
+        row["ok"] = _row_ok(row)
+    return rows
+
+
+def _row_ok(row):
+    v, limit = row["value"], row["limit"]
+    if v is None:       # GM without a phase crossover is infinite; an rms without a stable loop
+        return row["name"].startswith("gm_")
+    if not math.isfinite(v):
+        return row["kind"] == "min" and v > 0
+    if row["kind"] == "min":
+        return v >= limit
+    if row["kind"] == "max":
+        return v <= limit
+    return v < limit
+
+
+def slack(row):
+    """Normalised slack of a constraint row (>= 0 satisfied) for the optimiser."""
+    v, limit, name = row["value"], row["limit"], row["name"]
+    if v is None:
+        return 1.0 if name.startswith("gm_") else -1.0
+    if not math.isfinite(v):
+        return 1.0 if (row["kind"] == "min" and v > 0) else -1.0
+    if name.startswith("mimo"):
+        return min(1.0, -v)
+    if name.startswith("pm_"):
+        return (v - limit) / 10.0
+    if name.startswith("gm_"):
+        return (v - limit) / 6.0
+    if name.startswith("drb_"):
+        return math.log(max(v, 1e-9) / limit) / math.log(2.0)
+    if name.startswith("drp_"):
+        return (limit - v) / 5.0
+    return math.log(limit / max(v, 1e-12)) / math.log(2.0)         # rms
+
+
+def violated(rows):
+    return [r["name"] for r in rows if not r["ok"]]
+
+
+# --------------------------------------------------------------------------------------------
+# The search
+# --------------------------------------------------------------------------------------------
+
+class SynthesisError(InputError):
+    """No feasible design (exit 2); ``document`` holds what was found, ``binding`` the
+    constraint that binds."""
+
+    def __init__(self, message, document=None, binding=None):
+        super().__init__(message)
+        self.document = document
+        self.binding = binding
+
+
+@dataclass
+class Candidate:
+    """One evaluated point of the search."""
+
+    unit: np.ndarray
+    gains: dict = None
+    design: object = None
+    loops: dict = None
+    surrogate: dict = None
+    rows: list = None
+    slacks: np.ndarray = None
+
+    @property
+    def feasible(self):
+        return self.slacks is not None and bool(np.all(self.slacks >= 0))
+
+    @property
+    def fmss(self):
+        return (self.surrogate or {}).get("fmss", math.inf)
+
+
+@dataclass
+class Evaluator:
+    """Evaluates box points (with a cache: DE asks for constraints and objective separately)."""
+
+    problem: SynthesisProblem
+    base: ACAHDesign
+    surrogate: Surrogate
+    rms_limit: np.ndarray
+    parameterisation: Parameterisation
+    evaluations: int = 0
+    archive: list = field(default_factory=list)
+    _cache: dict = field(default_factory=dict)
+    n_rows: int = 0
+    best_fmss: float = math.inf
+
+    def design(self, gains, name=SYNTHESISED):
+        full = dict(self.base.gains)
+        full.update(gains)
+        kinds = {a: full[a].kind for a in AXES}
+        return ACAHDesign(name=name, targets_rad_s=dict(self.base.targets_rad_s), gains=full,
+                          decoupling=self.base.decoupling, plant=self.base.plant, kinds=kinds,
+                          target_source="synthesis")
+
+    def __call__(self, unit):
+        key = np.asarray(unit, float).round(12).tobytes()
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        self.evaluations += 1
+        c = Candidate(unit=np.array(unit, float))
+        c.gains, shortfall = self.parameterisation.gains(unit)
+        if c.gains is not None:
+            c.design = self.design(c.gains)
+            c.loops = loop_constraints(c.design, self.problem)
+            c.surrogate = self.surrogate.evaluate(c.design)
+            c.rows = constraint_rows(c.loops, c.surrogate["max_real_pole_rad_s"],
+                                     c.surrogate.get("deflection_rms_pct"), self.rms_limit,
+                                     self.problem)
+            c.slacks = np.array([slack(r) for r in c.rows])
+            self.archive.append(c)
+            if c.feasible and c.fmss < self.best_fmss:
+                self.best_fmss = c.fmss
+        else:
+            c.slacks = np.full(self.n_rows, -1.0 - shortfall)
+        if len(self._cache) > 4096:
+            self._cache.clear()
+        self._cache[key] = c
+        return c
+
+    def objective(self, unit):
+        c = self(unit)
+        return c.fmss if c.feasible else 1e3
+
+    def constraints(self, unit):
+        return self(unit).slacks
+
+
+def _preset_unit(parameterisation, problem, design):
+    """Box point of a PI preset's loops (its crossover and PM with the unmodelled dynamics in
+    the loop; a PID starts with its lead zero in the middle of the range), to seed the search;
+    None if it lies outside the box."""
+    natural = {}
+    for axis in problem.free_axes:
+        m = acah.loop_margins(design.gains[axis], design.channel_poles(axis), problem.unmodelled)
+        if m["crossover_rad_s"] is None or not (problem.pm_min_deg <= m["pm_deg"] <= PM_MAX_DEG):
+            return None
+        natural[axis] = (m["crossover_rad_s"], m["pm_deg"],
+                         0.5 if problem.kind(axis) == "PID" else None)
+    return parameterisation.unit(natural)
+
+
+def search(evaluator, seed_design=None, progress=None):
+    """Differential evolution on the unit box, then a COBYLA polish; returns the best feasible
+    :class:`Candidate` (or the least infeasible one) and a log of the stages."""
+    problem, par = evaluator.problem, evaluator.parameterisation
+    dim = len(par.names)
+    x0 = None if seed_design is None else _preset_unit(par, problem, seed_design)
+    if x0 is not None:
+        evaluator(x0)
+    constraint = scipy.optimize.NonlinearConstraint(evaluator.constraints, 0.0, np.inf)
+    t0 = time.perf_counter()
+    generation = [0]
+
+    history = []
+
+    def callback(*_args, **_kwargs):
+        generation[0] += 1
+        history.append((evaluator.evaluations, evaluator.best_fmss))
+        if progress is not None:
+            progress(1)
+
+    de = scipy.optimize.differential_evolution(
+        evaluator.objective, [(0.0, 1.0)] * dim, constraints=(constraint,), seed=DE_SEED,
+        popsize=problem.popsize, maxiter=problem.maxiter, tol=1e-4, atol=1e-6, polish=False,
+        init="sobol", x0=x0, callback=callback)
+    de_evals = evaluator.evaluations
+    best = _best(evaluator.archive)
+    stages = {"differential_evolution": {"evaluations": de_evals, "generations": int(de.nit),
+                                         "history_evaluations_best": history,
+                                         "best_fmss_surrogate": best.fmss if best else None,
+                                         "wall_s": time.perf_counter() - t0}}
+    t1 = time.perf_counter()
+    if best is not None and best.feasible:
+        cons = [{"type": "ineq", "fun": evaluator.constraints}]
+        scipy.optimize.minimize(evaluator.objective, best.unit, method="COBYLA",
+                                constraints=cons, bounds=[(0.0, 1.0)] * dim,
+                                options={"rhobeg": 0.05, "maxiter": 60 * dim, "tol": 1e-6})
+    polished = _best(evaluator.archive)
+    stages["polish"] = {"method": "COBYLA", "evaluations": evaluator.evaluations - de_evals,
+                        "best_fmss_surrogate": polished.fmss if polished else None,
+                        "wall_s": time.perf_counter() - t1}
+    if polished is None or not polished.feasible:
+        polished = min((c for c in evaluator.archive),
+                       key=lambda c: float(np.sum(np.clip(-c.slacks, 0, None))), default=None)
+    return polished, stages
+
+
+def _best(archive):
+    feasible = [c for c in archive if c.feasible]
+    return min(feasible, key=lambda c: c.fmss) if feasible else None
+
+
+# --------------------------------------------------------------------------------------------
+# The whole synthesis: search, nonlinear confirmation, presets
+# --------------------------------------------------------------------------------------------
+
+def preset_designs(plant, decoupling):
+    return {name: design_preset(name, plant=plant, decoupling=decoupling) for name in PRESETS}
+
+
+def synthesize(problem, progress=None, stage=None):
+    """Run the synthesis; returns the JSON-ready document (see ``kinetosis synthesize``).
+
+    ``progress(n)`` is called per optimiser generation and per simulated study second;
+    ``stage(text)`` when a stage starts.  Raises :class:`SynthesisError` without a feasible
+    design (the document then names the binding constraint).
+    """
+    t0 = time.perf_counter()
+    say = stage or (lambda _text: None)
+    plant = westland_lynx_hover()
+    decoupling = falb_wolovich(plant.A, plant.B)
+    ceti = ceti_table(plant, problem.turbulence)
+    presets = preset_designs(plant, decoupling)
+    surrogate = Surrogate(ceti, problem.unmodelled, duration_s=problem.duration_s)
+    reference = surrogate.evaluate(presets[RMS_REFERENCE])
+    if not reference["stable"] and not math.isinf(problem.rms_factor):
+        raise SynthesisError(
+            f"the control-activity reference, preset {RMS_REFERENCE!r}, is unstable with "
+            f"{_unmodelled_text(problem)}; bound the activity differently (--rms-factor inf "
+            "switches the limit off)", binding="mimo_stable")
+    rms_limit = (np.full(4, math.inf) if math.isinf(problem.rms_factor)
+                 else problem.rms_factor * reference["deflection_rms_pct"])
+    base = presets["aggressive" if problem.controller == "PID" else "new"]
+    poles = {axis: tuple(base.channel_poles(axis)) for axis in AXES}
+    par = Parameterisation(problem, poles)
+    evaluator = Evaluator(problem, base, surrogate, rms_limit, par)
+    evaluator.n_rows = len(_check_fixed_axes(evaluator, problem))
+    say(f"search: differential evolution over {len(par.names)} variables")
+    best, stages = search(evaluator, presets[RMS_REFERENCE], progress)
+    if best is None or not best.feasible:
+        rows = best.rows if best is not None and best.rows else []
+        binding = _binding(rows)
+        doc = {"feasible": False, "problem": problem.to_dict(), "constraints": rows,
+               "binding_constraint": binding, "evaluations": evaluator.evaluations,
+               "wall_s": time.perf_counter() - t0}
+        raise SynthesisError(f"no feasible design: {binding or 'no controller in the search box'} "
+                             "cannot be met (least-violating point of "
+                             f"{evaluator.evaluations} evaluations)", doc, binding)
+    say("confirmation: nonlinear 20-minute study of the synthesised design and the presets")
+    doc = confirm(problem, best, presets, ceti, surrogate, rms_limit_factor=problem.rms_factor,
+                  progress=progress)
+    if not doc["feasible"]:
+        # the study's sampled rms can exceed the surrogate's expectation: tighten once and retry
+        ratio = doc["_rms_overshoot"]
+        say(f"control activity in the study {ratio:.3f} x the surrogate's: tightened, re-polished")
+        evaluator.rms_limit = rms_limit / ratio
+        evaluator._cache.clear()
+        evaluator.archive = [c for c in evaluator.archive if c.rows]
+        for c in evaluator.archive:
+            c.rows = constraint_rows(c.loops, c.surrogate["max_real_pole_rad_s"],
+                                     c.surrogate.get("deflection_rms_pct"), evaluator.rms_limit,
+                                     problem)
+            c.slacks = np.array([slack(r) for r in c.rows])
+        best2 = _best(evaluator.archive)
+        if best2 is not None:
+            doc = confirm(problem, best2, presets, ceti, surrogate,
+                          rms_limit_factor=problem.rms_factor, progress=progress)
+            best = best2
+    doc.pop("_rms_overshoot", None)
+    doc["search"] = {"variables": list(par.names), "bounds": par.bounds().tolist(),
+                     "optimum": {a: {"crossover_rad_s": v[0], "pm_deg": v[1], "lead_share": v[2]}
+                                 for a, v in par.natural(best.unit).items()},
+                     "stages": stages, "parameterisation":
+                         "per free axis: gain crossover (log) and phase margin with the actuator "
+                         "and delay in the loop (and, PID, the lead zero's share of the phase "
+                         "lead); gains in closed form"}
+    doc["evaluations"] = evaluator.evaluations
+    doc["wall_s"] = time.perf_counter() - t0
+    if not doc["feasible"]:
+        binding = _binding(doc["constraints"])
+        raise SynthesisError(f"no feasible design: the nonlinear study violates {binding}", doc,
+                             binding)
+    doc["_evaluator"] = evaluator
+    return doc
+
+
+def _check_fixed_axes(evaluator, problem):
+    """Constraints on axes that are not decision variables cannot be helped by the search."""
+    fixed = [a for a in AXES if a not in problem.free_axes]
+    loops = loop_constraints(evaluator.base, problem)
+    rows = constraint_rows(loops, -1.0, None, evaluator.rms_limit, problem)
+    for row in rows:
+        axis = row["name"].split("_")[1] if row["name"].count("_") >= 2 else None
+        if axis in fixed and not row["ok"]:
+            raise SynthesisError(
+                f"no feasible design: {row['name']} = {_fmt(row['value'])} against the limit "
+                f"{_fmt(row['limit'])}, and {axis} is not a decision variable (free it with "
+                f"--free {','.join(problem.free_axes + (axis,))})", binding=row["name"])
+    return rows
+
+
+def _binding(rows):
+    """The most violated constraint (by normalised slack)."""
+    bad = [(slack(r), r["name"]) for r in rows if not r["ok"]]
+    return min(bad)[1] if bad else None
+
+
+def _fmt(v):
+    return "none" if v is None else f"{v:.4g}"
+
+
+def _unmodelled_text(problem):
+    u = problem.unmodelled
+    if u is None:
+        return "no actuator and no delay"
+    act = "no actuator" if not u.has_actuator else f"a {u.actuator_bandwidth_rad_s:g} rad/s actuator"
+    return f"{act} and a {u.delay_s:g} s delay"
+
+
+def axis_document(design, axis, unmodelled):
+    """kp, ki, kd, tf_s and the loop metrics of one axis (with the unmodelled dynamics)."""
+    g, poles = design.gains[axis], design.channel_poles(axis)
+    m = (acah.evaluate_with(g, poles, unmodelled, axis) if unmodelled is not None
+         else acah.evaluate_loop(g, poles, axis))
+    return {"controller": g.kind, "kp": g.kp, "ki": g.ki, "kd": g.kd, "tf_s": g.tf_s,
+            "drb_rad_s": m["drb_rad_s"], "drp_db": m["drp_db"], "pm_deg": m["pm_deg"],
+            "gm_db": m["gm_db"], "delay_margin_s": m["delay_margin_s"],
+            "crossover_rad_s": m["crossover_rad_s"], "channel_stable": m["stable"],
+            "ads33_pass": m["ads33"]["all"]}
+
+
+def confirm(problem, best, presets, ceti, surrogate, rms_limit_factor, progress=None):
+    """Nonlinear study of the synthesised design and every stable preset on the same seeds;
+    constraints of all of them from the exact loop checks and the study's control rms."""
+    designs = dict(presets)
+    designs[SYNTHESISED] = best.design
+    loops, mimo = {}, {}
+    for name, d in designs.items():
+        loops[name] = loop_constraints(d, problem)
+        mimo[name] = surrogate.evaluate(d)
+    stable = [n for n in designs if mimo[n]["stable"]]
+    run = simulate_fmss([designs[n] for n in stable], ceti, duration_s=problem.duration_s,
+                        seeds=range(problem.seeds), dt_s=problem.dt_s,
+                        progress=progress, unmodelled=problem.unmodelled)
+    index = {n: i for i, n in enumerate(run.names)}
+    rms = {n: run.rms["deflection_pct"][index[n]].mean(axis=0) for n in stable}
+    ref = rms.get(RMS_REFERENCE)
+    limit = (np.full(4, math.inf) if math.isinf(rms_limit_factor) or ref is None
+             else rms_limit_factor * ref)
+    rows = {n: constraint_rows(loops[n], mimo[n]["max_real_pole_rad_s"], rms.get(n), limit,
+                               problem) for n in designs}
+    fmss = {n: run.fmss_final[index[n]] for n in stable}
+    synth = fmss[SYNTHESISED]
+    presets_doc = {}
+    for name in presets:
+        entry = {"feasible": not violated(rows[name]), "violated": violated(rows[name]),
+                 "fmss_final_mean": float(np.mean(fmss[name])) if name in fmss else None,
+                 "fmss_final_per_seed": [float(v) for v in fmss[name]] if name in fmss else None,
+                 "fmss_surrogate": mimo[name].get("fmss"),
+                 "controller": CONTROLLER_KIND[name]}
+        if name in fmss:
+            entry["synthesised_lower_on_every_seed"] = bool(np.all(synth < fmss[name]))
+            entry["reduction_pct_per_seed"] = [float(v) for v in 100.0 * (1.0 - synth / fmss[name])]
+        presets_doc[name] = entry
+    s_rms = rms[SYNTHESISED]
+    sur = best.surrogate
+    doc = {
+        "feasible": not violated(rows[SYNTHESISED]),
+        "problem": problem.to_dict(),
+        "design": {axis: axis_document(best.design, axis, problem.unmodelled) for axis in AXES},
+        "constraints": rows[SYNTHESISED],
+        "fmss_final_mean": float(np.mean(synth)),
+        "fmss_final_std": float(np.std(synth, ddof=1)) if synth.size > 1 else 0.0,
+        "fmss_final_per_seed": [float(v) for v in synth],
+        "surrogate": {
+            "fmss_final": sur["fmss"],
+            "relative_error_vs_nonlinear": sur["fmss"] / float(np.mean(synth)) - 1.0,
+            "deflection_rms_pct": [float(v) for v in sur["deflection_rms_pct"]],
+            "study_deflection_rms_pct": [float(v) for v in s_rms],
+            "presets_relative_error_vs_nonlinear": {
+                n: mimo[n]["fmss"] / float(np.mean(fmss[n])) - 1.0 for n in presets if n in fmss},
+            "model": "hover-equilibrium linearisation of the 6-DOF SVC model, stationary "
+                     "Lyapunov covariance, exact Gaussian expectation of the Hill term",
+        },
+        "reduction_pct": {f"vs_{n}": (100.0 * (1.0 - float(np.mean(synth)) / float(np.mean(fmss[n])))
+                                      if n in fmss else None) for n in ("ads33", "new")},
+        "presets": presets_doc,
+        "rms_limit_pct": None if np.isinf(limit).all() else [float(v) for v in limit],
+        "study_runtime_s": run.runtime_s,
+    }
+    over = [r for r in rows[SYNTHESISED] if r["name"].startswith("rms_") and not r["ok"]]
+    doc["_rms_overshoot"] = float(np.max(s_rms / limit)) * 1.01 if over else 1.0
+    return doc
+
+
+def acah_parameters(doc):
+    """ROS parameters of ``acah_controller`` that fly the synthesised design: the preset whose
+    controller structure (PI, or PID with roll-off ``acah.TF_PID_S``) the roll/pitch gains share,
+    and kp/ki/kd of all four axes [heave, roll, pitch, yaw]."""
+    design = doc["design"]
+    pid = any(design[a]["kd"] > 0 for a in AXES)
+    if pid and any(design[a]["kd"] > 0 and design[a]["tf_s"] != acah.TF_PID_S for a in AXES):
+        raise InputError("acah_controller flies PIDs with the roll-off of the presets only")
+    return {"preset": "aggressive" if pid else "new",
+            "kp": [design[a]["kp"] for a in AXES],
+            "ki": [design[a]["ki"] for a in AXES],
+            "kd": [design[a]["kd"] for a in AXES]}
