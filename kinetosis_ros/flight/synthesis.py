@@ -48,6 +48,7 @@ presets on the same seeds (paired), and the JSON shows both numbers.
 import functools
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -77,7 +78,7 @@ PM_MAX_DEG = 89.0
 """Upper end of the phase-margin search range."""
 MODELS = ("paper", "in1")
 DE_POPSIZE = 10
-DE_MAXITER = 40
+DE_MAXITER = 20
 DE_SEED = 11
 """Differential evolution: population per dimension, generations, seed (reproducible)."""
 _LAGUERRE = np.polynomial.laguerre.laggauss(64)
@@ -300,7 +301,9 @@ class Surrogate:
         Z[n:, :n] = self.B_k @ self.head_map @ states_and_derivatives
         Z[n:, n:] = self.A_k
         G = np.vstack([loop.G, np.zeros((nk, loop.G.shape[1]))])
-        P = scipy.linalg.solve_continuous_lyapunov(Z, -G @ G.T)
+        with warnings.catch_warnings():   # poles near the axis: scipy perturbs and says so
+            warnings.simplefilter("ignore", RuntimeWarning)
+            P = scipy.linalg.solve_continuous_lyapunov(Z, -G @ G.T)
         sigma = self.C_k @ P[n:, n:] @ self.C_k.T
         lam = np.linalg.eigvalsh(0.5 * (sigma + sigma.T))
         sev = self.params.severity
@@ -447,6 +450,7 @@ class Evaluator:
     _cache: dict = field(default_factory=dict)
     n_rows: int = 0
     best_fmss: float = math.inf
+    rms_reference: np.ndarray = None
 
     def design(self, gains, name=SYNTHESISED):
         full = dict(self.base.gains)
@@ -539,14 +543,16 @@ def search(evaluator, seed_design=None, progress=None):
         cons = [{"type": "ineq", "fun": evaluator.constraints}]
         scipy.optimize.minimize(evaluator.objective, best.unit, method="COBYLA",
                                 constraints=cons, bounds=[(0.0, 1.0)] * dim,
-                                options={"rhobeg": 0.05, "maxiter": 60 * dim, "tol": 1e-6})
+                                options={"rhobeg": 0.05, "maxiter": 100 * dim, "tol": 1e-6})
     polished = _best(evaluator.archive)
     stages["polish"] = {"method": "COBYLA", "evaluations": evaluator.evaluations - de_evals,
                         "best_fmss_surrogate": polished.fmss if polished else None,
                         "wall_s": time.perf_counter() - t1}
     if polished is None or not polished.feasible:
+        # least violating, among the stable loops first (their every constraint has a value)
         polished = min((c for c in evaluator.archive),
-                       key=lambda c: float(np.sum(np.clip(-c.slacks, 0, None))), default=None)
+                       key=lambda c: (not c.surrogate["stable"],
+                                      float(np.sum(np.clip(-c.slacks, 0, None)))), default=None)
     return polished, stages
 
 
@@ -563,15 +569,9 @@ def preset_designs(plant, decoupling):
     return {name: design_preset(name, plant=plant, decoupling=decoupling) for name in PRESETS}
 
 
-def synthesize(problem, progress=None, stage=None):
-    """Run the synthesis; returns the JSON-ready document (see ``kinetosis synthesize``).
-
-    ``progress(n)`` is called per optimiser generation and per simulated study second;
-    ``stage(text)`` when a stage starts.  Raises :class:`SynthesisError` without a feasible
-    design (the document then names the binding constraint).
-    """
-    t0 = time.perf_counter()
-    say = stage or (lambda _text: None)
+def build_evaluator(problem):
+    """The search's :class:`Evaluator` for ``problem`` (plant, decoupling, CETI, surrogate,
+    activity limits), the presets and the CETI model."""
     plant = westland_lynx_hover()
     decoupling = falb_wolovich(plant.A, plant.B)
     ceti = ceti_table(plant, problem.turbulence)
@@ -587,9 +587,23 @@ def synthesize(problem, progress=None, stage=None):
                  else problem.rms_factor * reference["deflection_rms_pct"])
     base = presets["aggressive" if problem.controller == "PID" else "new"]
     poles = {axis: tuple(base.channel_poles(axis)) for axis in AXES}
-    par = Parameterisation(problem, poles)
-    evaluator = Evaluator(problem, base, surrogate, rms_limit, par)
+    evaluator = Evaluator(problem, base, surrogate, rms_limit, Parameterisation(problem, poles))
+    evaluator.rms_reference = reference.get("deflection_rms_pct")
     evaluator.n_rows = len(_check_fixed_axes(evaluator, problem))
+    return evaluator, presets, ceti
+
+
+def synthesize(problem, progress=None, stage=None):
+    """Run the synthesis; returns the JSON-ready document (see ``kinetosis synthesize``).
+
+    ``progress(n)`` is called per optimiser generation and per simulated study second;
+    ``stage(text)`` when a stage starts.  Raises :class:`SynthesisError` without a feasible
+    design (the document then names the binding constraint).
+    """
+    t0 = time.perf_counter()
+    say = stage or (lambda _text: None)
+    evaluator, presets, ceti = build_evaluator(problem)
+    surrogate, rms_limit, par = evaluator.surrogate, evaluator.rms_limit, evaluator.parameterisation
     say(f"search: differential evolution over {len(par.names)} variables")
     best, stages = search(evaluator, presets[RMS_REFERENCE], progress)
     if best is None or not best.feasible:
@@ -598,9 +612,11 @@ def synthesize(problem, progress=None, stage=None):
         doc = {"feasible": False, "problem": problem.to_dict(), "constraints": rows,
                "binding_constraint": binding, "evaluations": evaluator.evaluations,
                "wall_s": time.perf_counter() - t0}
-        raise SynthesisError(f"no feasible design: {binding or 'no controller in the search box'} "
-                             "cannot be met (least-violating point of "
-                             f"{evaluator.evaluations} evaluations)", doc, binding)
+        row = next((r for r in rows if r["name"] == binding), None)
+        detail = ("no controller in the search box" if row is None else
+                  f"{binding} = {_fmt(row['value'])} against the limit {_fmt(row['limit'])}")
+        raise SynthesisError(f"no feasible design: {detail} binds (the least-violating of "
+                             f"{evaluator.evaluations} evaluated designs)", doc, binding)
     say("confirmation: nonlinear 20-minute study of the synthesised design and the presets")
     doc = confirm(problem, best, presets, ceti, surrogate, rms_limit_factor=problem.rms_factor,
                   progress=progress)
@@ -760,3 +776,79 @@ def acah_parameters(doc):
             "kp": [design[a]["kp"] for a in AXES],
             "ki": [design[a]["ki"] for a in AXES],
             "kd": [design[a]["kd"] for a in AXES]}
+
+
+# --------------------------------------------------------------------------------------------
+# Trade-off: FMSS against control activity and against phase margin (epsilon-constraint)
+# --------------------------------------------------------------------------------------------
+PARETO_RMS_FACTORS = (0.75, 1.0, 1.25, 1.5, 2.0, 3.0, 4.0)
+"""Activity limits of the front, x the `new` preset's rms."""
+PARETO_PM_STEPS_DEG = (0.0, 5.0, 10.0, 15.0, 20.0)
+"""Phase-margin limits of the front, deg above ``pm_min_deg``."""
+
+
+def _relimited(c, evaluator, rms_factor=None, pm_min=None):
+    """Slacks of candidate ``c`` with the activity limit and/or the PM limit replaced."""
+    problem = evaluator.problem
+    if pm_min is not None:
+        problem = replace(problem, pm_min_deg=pm_min)
+    limit = evaluator.rms_limit
+    if rms_factor is not None:
+        limit = evaluator.rms_reference * rms_factor
+    rows = constraint_rows(c.loops, c.surrogate["max_real_pole_rad_s"],
+                           c.surrogate.get("deflection_rms_pct"), limit, problem)
+    return np.array([slack(r) for r in rows])
+
+
+def _front_point(evaluator, **limits):
+    """Least surrogate FMSS under the changed limit: the best archived point that meets it,
+    polished by COBYLA under it."""
+    def slacks(unit):
+        c = evaluator(unit)
+        return _relimited(c, evaluator, **limits) if c.gains is not None else c.slacks
+
+    def objective(unit):
+        c = evaluator(unit)
+        return c.fmss if c.gains is not None and np.all(slacks(unit) >= 0) else 1e3
+
+    ok = [c for c in evaluator.archive if c.rows and np.all(_relimited(c, evaluator, **limits) >= 0)]
+    if not ok:
+        return None
+    start = min(ok, key=lambda c: c.fmss)
+    res = scipy.optimize.minimize(objective, start.unit, method="COBYLA",
+                                  constraints=[{"type": "ineq", "fun": slacks}],
+                                  bounds=[(0.0, 1.0)] * start.unit.size,
+                                  options={"rhobeg": 0.05, "maxiter": 40 * start.unit.size})
+    best = evaluator(res.x) if objective(res.x) < start.fmss else start
+    loops = best.loops
+    ratio = best.surrogate["deflection_rms_pct"] / evaluator.rms_reference
+    return {"fmss_surrogate": best.fmss, "max_rms_ratio": float(np.max(ratio)),
+            "min_pm_deg": float(min(loops[a]["pm_deg"] for a in AXES)),
+            "gains": {a: best.gains[a].to_dict() for a in best.gains}}
+
+
+def pareto(problem, evaluator):
+    """FMSS against control activity (max over controls of rms / `new`'s) and against the
+    smallest phase margin, each point the optimum under that one limit (the other constraints
+    kept); plus the cloud of every feasible evaluation (FMSS, activity ratio, smallest PM)."""
+    activity = []
+    for factor in PARETO_RMS_FACTORS:
+        point = _front_point(evaluator, rms_factor=factor)
+        if point is not None:
+            activity.append({"rms_factor": factor, **point})
+    phase = []
+    for step in PARETO_PM_STEPS_DEG:
+        limit = problem.pm_min_deg + step
+        if limit >= 90.0:
+            break
+        point = _front_point(evaluator, pm_min=limit)
+        if point is not None:
+            phase.append({"pm_min_deg": limit, **point})
+    cloud = []
+    for c in evaluator.archive:
+        if c.rows and c.surrogate.get("fmss") is not None and \
+                np.all(_relimited(c, evaluator, rms_factor=math.inf) >= 0):
+            ratio = float(np.max(c.surrogate["deflection_rms_pct"] / evaluator.rms_reference))
+            cloud.append([c.fmss, ratio, float(min(c.loops[a]["pm_deg"] for a in AXES))])
+    return {"activity": activity, "phase_margin": phase, "cloud": cloud,
+            "evaluations": evaluator.evaluations}
