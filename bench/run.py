@@ -36,6 +36,8 @@ CASES = {
                       "case_score", "case_score"),
     "estimator_dds": ("no input dropped, processing p99 < 0.5 ms, stamp->FMSS p99 < 5 ms",
                       "case_estimator", "case_estimator"),
+    "synthesis_robust": ("< 180 s end to end, feasible, lower FMSS than every preset on every "
+                         "seed, surrogate within 10 %", "case_synthesis", "case_synthesis"),
     "cabin_12_seats_vs_one": ("12 seats <= 3x the cost of one seat (kinetosis score, 1 h bag)",
                               "case_cabin", "case_cabin"),
     "score_vs_rosbags_and_floor": (">= 4x rosbags read+deserialise, <= 2x the chunk floor",
