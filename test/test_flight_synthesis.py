@@ -171,16 +171,19 @@ def test_optimiser_is_within_1pct_of_a_dense_grid_on_one_channel():
     assert best.feasible
 
     grid_eval, _, _ = synthesis.build_evaluator(problem)
+    def feasible_fmss(a, b):
+        c = grid_eval(np.array([a, b]))
+        return c.fmss if c.feasible else math.inf
+
     u1, u2 = np.linspace(0, 1, 45), np.linspace(0, 1, 30)
-    values = np.array([[grid_eval.objective(np.array([a, b])) for b in u2] for a in u1])
+    values = np.array([[feasible_fmss(a, b) for b in u2] for a in u1])
     i, j = np.unravel_index(np.argmin(values), values.shape)
     fine1 = np.linspace(u1[max(i - 1, 0)], u1[min(i + 1, 44)], 30)
     fine2 = np.linspace(u2[max(j - 1, 0)], u2[min(j + 1, 29)], 30)
-    fine = min(grid_eval.objective(np.array([a, b])) for a in fine1 for b in fine2)
+    fine = min(feasible_fmss(a, b) for a in fine1 for b in fine2)
     grid_best = min(values.min(), fine)
-    assert grid_best < 1e3                               # the grid found feasible points
+    assert math.isfinite(grid_best)                      # the grid found feasible points
     assert best.fmss == pytest.approx(grid_best, rel=0.01)
-    assert best.fmss <= grid_best * 1.0001 or best.fmss == pytest.approx(grid_best, rel=0.01)
 
 
 # --- the command -------------------------------------------------------------------------------

@@ -487,8 +487,10 @@ class Evaluator:
         return c
 
     def objective(self, unit):
+        """Surrogate FMSS wherever the loop is stable (the optimisers handle the constraints
+        themselves; a smooth objective across the boundary lets COBYLA walk along it)."""
         c = self(unit)
-        return c.fmss if c.feasible else 1e3
+        return c.fmss if math.isfinite(c.fmss) else 1e3
 
     def constraints(self, unit):
         return self(unit).slacks
