@@ -23,8 +23,9 @@ import pytest
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight import acah, synthesis
 from kinetosis_ros.flight.acah import UnmodelledDynamics
-from kinetosis_ros.flight.decoupling import AXES
-from kinetosis_ros.flight.design import PRESETS, design_preset
+from kinetosis_ros.contract import AXES
+from kinetosis_ros.contract import PRESET_NAMES as PRESETS
+from kinetosis_ros.flight.design import design_preset
 
 ROBUST = UnmodelledDynamics(actuator_bandwidth_rad_s=40.0, actuator_damping=0.7, delay_s=0.1)
 PITCH_POLES = (-0.1, -5.0)

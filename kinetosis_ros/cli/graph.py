@@ -59,8 +59,9 @@ def register(subparsers):
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--duration", type=float, required=True, metavar="S",
                    help="simulated duration, s")
-    p.add_argument("--preset", default="new", choices=PRESET_NAMES,
-                   help="ACAH design (default new)")
+    p.add_argument("--preset", default=None, choices=PRESET_NAMES,
+                   help="ACAH design (default: the parameter file's acah_controller preset, "
+                   "else new)")
     p.add_argument("--seed", type=int, default=1, help="turbulence seed (default 1)")
     p.add_argument("--turbulence", default="medium", choices=TURBULENCE_LEVELS,
                    help="CETI turbulence level (default medium)")
@@ -72,8 +73,10 @@ def register(subparsers):
     p.add_argument("--record", metavar="BAG_DIR", help="keep the rosbag2 MCAP bag here "
                    "(must not exist)")
     p.add_argument("--compress", action="store_true", help="zstd-compress the MCAP chunks")
-    p.add_argument("--params-file", metavar="YAML", help="ROS parameter file passed to every "
-                   "node (the values this command sets from its options take precedence)")
+    p.add_argument("--params-file", "--params", metavar="YAML",
+                   help="ROS parameter file passed to every node (the values this command sets "
+                   "from its options take precedence), e.g. the acah_controller gains of "
+                   "`kinetosis synthesize --out gains.yaml`")
     p.add_argument("--log-dir", metavar="DIR", help="keep the node logs here")
     p.add_argument("--timeout", type=float, default=0.0, metavar="S",
                    help="wall-clock limit (default: 120 s + 4x the duration)")
@@ -90,6 +93,9 @@ def run(args):
         raise InputError(f"--record {args.record}: exists already (not overwriting)")
     if args.params_file and not Path(args.params_file).is_file():
         raise InputError(f"--params-file {args.params_file}: no such file")
+    args.controller_params = controller_parameters(args.params_file)
+    if args.preset is None:
+        args.preset = args.controller_params.get("preset", "new")
     work = Path(tempfile.mkdtemp(prefix="kinetosis_graph_"))
     log_dir = Path(args.log_dir) if args.log_dir else work / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -119,6 +125,26 @@ def run(args):
 
 
 # ---------------------------------------------------------------------------------------------
+def controller_parameters(path):
+    """acah_controller's ``ros__parameters`` in a ROS parameter file ({} without one); a file
+    that is not a parameter file is refused here rather than by every node."""
+    if not path:
+        return {}
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise InputError(f"--params-file {path}: not readable YAML ({exc})") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"--params-file {path}: not a ROS parameter file (no node mapping)")
+    for key in ("acah_controller", "/acah_controller"):
+        section = doc.get(key)
+        if isinstance(section, dict):
+            return dict(section.get("ros__parameters") or {})
+    return {}
+
+
 def node_params(args, name, bag):
     """ROS parameters of each node for this run."""
     common = {"use_sim_time": bool(args.lockstep)}
@@ -348,6 +374,9 @@ def summarise(args, bag, live):
     return {
         "ok": bool(ok),
         "preset": args.preset, "seed": args.seed, "turbulence": args.turbulence,
+        "controller_gains": {k: getattr(args, "controller_params", {}).get(k)
+                             for k in ("kp", "ki", "kd")
+                             if k in getattr(args, "controller_params", {})} or None,
         "lockstep": bool(args.lockstep), "duration_s": args.duration, "rate_hz": args.rate,
         "samples_expected": n_expected, "samples_recorded": info["topics"].get("/imu", 0),
         "fmss_final": info["fmss_final"], "fmss_final_live": live.get("fmss_live"),

@@ -12,7 +12,7 @@ import numpy as np
 from kinetosis_ros.cli.common import emit_json, progress
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight.acah import UnmodelledDynamics
-from kinetosis_ros.flight.decoupling import AXES
+from kinetosis_ros.contract import AXES
 from kinetosis_ros.flight.study import DEFAULT_DT_S
 from kinetosis_ros.flight.turbulence import W20_KT
 

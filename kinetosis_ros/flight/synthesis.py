@@ -57,8 +57,9 @@ import scipy.optimize
 
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight import acah
-from kinetosis_ros.flight.decoupling import AXES, falb_wolovich
-from kinetosis_ros.flight.design import (CONTROLLER_KIND, PRESETS, ACAHDesign, design_preset)
+from kinetosis_ros.contract import AXES, CONTROL_NAMES, PRESET_NAMES
+from kinetosis_ros.flight.decoupling import falb_wolovich
+from kinetosis_ros.flight.design import CONTROLLER_KIND, ACAHDesign, design_preset
 from kinetosis_ros.flight.plant import westland_lynx_hover
 from kinetosis_ros.flight.study import (DEFAULT_DT_S, DEFAULT_DURATION_S, N_PLANT, closed_loop,
                                         simulate_fmss)
@@ -338,8 +339,6 @@ def _loop_metrics(gains, poles, extra):
 def constraint_rows(loops, mimo_max_real, rms, rms_limit, problem):
     """The constraint table ``[{name, value, limit, ok, kind}]`` (kind: min or max);
     ``rms``/``rms_limit`` per control (None when the loop is unstable)."""
-    from kinetosis_ros.flight.plant import CONTROL_NAMES
-
     lim = acah.ADS33_LIMITS
     rows = [{"name": "mimo_stable_max_real_pole_rad_s", "value": mimo_max_real, "limit": 0.0,
              "kind": "max_strict"}]
@@ -568,7 +567,7 @@ def _best(archive):
 # --------------------------------------------------------------------------------------------
 
 def preset_designs(plant, decoupling):
-    return {name: design_preset(name, plant=plant, decoupling=decoupling) for name in PRESETS}
+    return {name: design_preset(name, plant=plant, decoupling=decoupling) for name in PRESET_NAMES}
 
 
 def build_evaluator(problem):

@@ -224,7 +224,7 @@ def head_inputs_from_body_states(states, state_derivatives, g=STANDARD_GRAVITY_M
     )
 
 
-def head_inputs_linear_map(g=G_MPS2):
+def head_inputs_linear_map(g=STANDARD_GRAVITY_MPS2):
     """Matrix (9, 18) from ``[x, x']`` (body states u v w p q r phi theta psi and their
     derivatives) to the head inputs ``[a_E, omega_E, g_E - (0, 0, -g)]`` linearised at level
     hover: :func:`head_inputs_from_body_states` to first order (``a_f = (u' + g theta,
