@@ -123,3 +123,8 @@ def test_report_writes_every_figure_and_the_table(tmp_path):
     assert "| ads33 | 9.4 |" in md and "-28 %" in md and "-75 %" in md
     doc = json.loads((out / "report.json").read_text())
     assert doc["settings"]["duration"] == 30.0
+    # the synthesised designs next to the presets (issue 11), in both settings
+    assert "Kinetosis-optimal synthesis" in md and "| synthesised |" in md
+    for case in doc["synthesis"].values():
+        assert case["fmss_final_mean"] > 0 and set(case["presets"]) == {"ads33", "new", "aggressive"}
+        assert all(c["ok"] for c in case["constraints"])

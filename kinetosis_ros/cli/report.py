@@ -47,6 +47,7 @@ def cmd_report(args):
                 "sweep_drbs": None, "sweep_others": 3, "sensitivity_scales": list(SENSITIVITY_SCALES)}
     if args.quick:
         settings.update(QUICK)
+        settings["quick"] = True
     if settings["seeds"] < 1 or settings["sweep_seeds"] < 1 or not settings["duration"] > 0:
         raise InputError("seeds must be >= 1 and the duration positive")
     os.makedirs(args.outdir, exist_ok=True)
@@ -162,6 +163,7 @@ def build_report(outdir, settings):
         afcs.plot_drb_sweep(fig(figs[0]), sweep)
         afcs.plot_drb_sweep(fig(figs[1]), sweep, slope=True)
         doc["sweeps"][axis] = sweep
+    doc["synthesis"] = synthesis_section(settings)
     doc["paper"] = {"drb_rad_s": PAPER_DRB_RAD_S, "fmss_final": PAPER_FMSS_FINAL,
                     "reduction_pct": PAPER_REDUCTION_PCT}
     doc["figures"] = {k: os.path.basename(v) for k, v in figures.items()}
@@ -215,6 +217,68 @@ def _cabin_markdown(cab):
     lines += ["", "Worst seat: " + ", ".join(f"{p} {n}" for p, n in cab["worst_seat"].items())
               + f"; the ranking {' > '.join(cab['ranking'])} holds in every seat: "
               f"{cab['ranking_holds_in_every_seat']}.", ""]
+    return lines
+
+
+SYNTHESIS_CASES = {"paper setting (no actuator, no delay)": None,
+                   "0.1 s delay, 40 rad/s actuator": (40.0, 0.1)}
+"""The synthesised designs of the report (``kinetosis synthesize``), next to the presets."""
+
+
+def synthesis_section(settings):
+    """``kinetosis synthesize`` for each case of :data:`SYNTHESIS_CASES` at the report's seeds
+    and exposure: the synthesised gains and margins, and its FMSS next to every preset's."""
+    from kinetosis_ros.flight.acah import UnmodelledDynamics
+    from kinetosis_ros.flight.synthesis import DE_MAXITER, SynthesisError, SynthesisProblem, synthesize
+
+    out = {}
+    for label, dyn in SYNTHESIS_CASES.items():
+        extra = None if dyn is None else UnmodelledDynamics(actuator_bandwidth_rad_s=dyn[0],
+                                                            delay_s=dyn[1])
+        problem = SynthesisProblem(unmodelled=extra, seeds=settings["seeds"],
+                                   duration_s=settings["duration"],
+                                   maxiter=3 if settings.get("quick") else DE_MAXITER)
+        with progress(total=problem.maxiter + round(problem.duration_s),
+                      desc=f"report: synthesis, {label[:20]}") as bar:
+            try:
+                res = synthesize(problem, progress=lambda n: bar.update(round(n)))
+            except SynthesisError as exc:
+                out[label] = {"error": str(exc)}
+                continue
+        res.pop("_evaluator", None)
+        out[label] = {k: res[k] for k in ("design", "constraints", "fmss_final_mean",
+                                          "fmss_final_std", "reduction_pct", "presets",
+                                          "evaluations", "wall_s", "problem")}
+        out[label]["fmss_surrogate"] = res["surrogate"]["fmss_final"]
+    return out
+
+
+def _synthesis_markdown(section):
+    lines = ["## Kinetosis-optimal synthesis (`kinetosis synthesize`) next to the presets", ""]
+    for label, r in section.items():
+        lines.append(f"### {label}")
+        lines.append("")
+        if "error" in r:
+            lines += [f"No feasible design: {r['error']}", ""]
+            continue
+        lines += ["| design | FMSS (mean +- std) | meets every constraint | violated |",
+                  "|---|---|---|---|",
+                  f"| synthesised | {r['fmss_final_mean']:.3f} +- {r['fmss_final_std']:.3f} | yes | - |"]
+        for name, p in r["presets"].items():
+            f = "unstable" if p["fmss_final_mean"] is None else f"{p['fmss_final_mean']:.3f}"
+            lines.append(f"| {name} | {f} | {'yes' if p['feasible'] else 'no'} | "
+                         f"{', '.join(p['violated']) or '-'} |")
+        red = ", ".join(f"{k} {v:.1f} %" for k, v in r["reduction_pct"].items() if v is not None)
+        lines += ["", f"Reduction {red}; surrogate {r['fmss_surrogate']:.3f}; "
+                  f"{r['evaluations']} evaluations, {r['wall_s']:.0f} s.", "",
+                  "| axis | controller | kp | ki | kd | DRB | DRP (dB) | PM (deg) | GM (dB) | delay margin (s) |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for axis, a in r["design"].items():
+            lines.append(f"| {axis} | {a['controller']} | {a['kp']:.3f} | {a['ki']:.3f} | "
+                         f"{a['kd']:.3f} | {_fmt(a['drb_rad_s'], 3)} | {_fmt(a['drp_db'])} | "
+                         f"{_fmt(a['pm_deg'], 1)} | {_fmt(a['gm_db'])} | "
+                         f"{_fmt(a['delay_margin_s'], 3)} |")
+        lines.append("")
     return lines
 
 
@@ -275,6 +339,8 @@ def render_markdown(doc):
                          + f"; peak at {tp['peak_drb_rad_s']:g}, inflection {tp['inflection_drb_rad_s']:g}, "
                          f"turning point ({tp['fraction']:g} per doubling) {tp['turning_drb_rad_s']}")
         lines.append("")
+    if doc.get("synthesis"):
+        lines += _synthesis_markdown(doc["synthesis"])
     if "cabin" in doc:
         lines += _cabin_markdown(doc["cabin"])
     lines += ["## Figures", ""]
