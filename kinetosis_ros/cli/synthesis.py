@@ -204,6 +204,14 @@ def print_pareto(front):
     for row in front["activity"]:
         print(f"  {row['rms_factor']:10.3g} {row['fmss_surrogate']:8.4f} "
               f"{row['max_rms_ratio']:11.3f} {row['min_pm_deg']:7.1f}")
+    print("Pareto front (surrogate FMSS vs phase margin):")
+    print(f"  {'PM limit':>10} {'FMSS':>8} {'max rms/new':>11} {'min PM':>7}")
+    for row in front["phase_margin"]:
+        print(f"  {row['pm_min_deg']:10.3g} {row['fmss_surrogate']:8.4f} "
+              f"{row['max_rms_ratio']:11.3f} {row['min_pm_deg']:7.1f}")
+    missing = sorted(set(front["rms_factors"]) - {r["rms_factor"] for r in front["activity"]})
+    if missing:
+        print(f"  no design of the search meets activity factors {missing}")
 
 
 def plot_pareto(path, front, doc):
@@ -226,7 +234,7 @@ def plot_pareto(path, front, doc):
             a.axhline(p["fmss_surrogate"], ls=":", lw=1, color="k")
             a.text(a.get_xlim()[0], p["fmss_surrogate"], f" {name}", fontsize=7, va="bottom")
     a.set_xlabel("max over controls of rms / rms of `new`")
-    b.set_xlabel("smallest phase margin of the four loops (deg)")
+    b.set_xlabel("smallest phase margin of the synthesised loops (deg)")
     for ax in (a, b):
         ax.set_ylabel("expected final FMSS (surrogate)")
         ax.grid(True, alpha=0.3)

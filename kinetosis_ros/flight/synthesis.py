@@ -791,14 +791,21 @@ PARETO_PM_STEPS_DEG = (0.0, 5.0, 10.0, 15.0, 20.0)
 def _relimited(c, evaluator, rms_factor=None, pm_min=None):
     """Slacks of candidate ``c`` with the activity limit and/or the PM limit replaced."""
     problem = evaluator.problem
-    if pm_min is not None:
-        problem = replace(problem, pm_min_deg=pm_min)
     limit = evaluator.rms_limit
     if rms_factor is not None:
         limit = evaluator.rms_reference * rms_factor
     rows = constraint_rows(c.loops, c.surrogate["max_real_pole_rad_s"],
                            c.surrogate.get("deflection_rms_pct"), limit, problem)
+    if pm_min is not None:          # the PM limit of the front applies to the free loops
+        for row in rows:
+            if row["name"] in {f"pm_{a}_deg" for a in problem.free_axes}:
+                row["limit"] = pm_min
+                row["ok"] = _row_ok(row)
     return np.array([slack(r) for r in rows])
+
+
+def _free_min_pm(c, problem):
+    return float(min(c.loops[a]["pm_deg"] for a in problem.free_axes))
 
 
 def _front_point(evaluator, **limits):
@@ -821,16 +828,15 @@ def _front_point(evaluator, **limits):
                                   bounds=[(0.0, 1.0)] * start.unit.size,
                                   options={"rhobeg": 0.05, "maxiter": 40 * start.unit.size})
     best = evaluator(res.x) if objective(res.x) < start.fmss else start
-    loops = best.loops
     ratio = best.surrogate["deflection_rms_pct"] / evaluator.rms_reference
     return {"fmss_surrogate": best.fmss, "max_rms_ratio": float(np.max(ratio)),
-            "min_pm_deg": float(min(loops[a]["pm_deg"] for a in AXES)),
+            "min_pm_deg": _free_min_pm(best, evaluator.problem),
             "gains": {a: best.gains[a].to_dict() for a in best.gains}}
 
 
 def pareto(problem, evaluator):
     """FMSS against control activity (max over controls of rms / `new`'s) and against the
-    smallest phase margin, each point the optimum under that one limit (the other constraints
+    smallest phase margin of the free loops, each point the optimum under that one limit (the other constraints
     kept); plus the cloud of every feasible evaluation (FMSS, activity ratio, smallest PM)."""
     activity = []
     for factor in PARETO_RMS_FACTORS:
@@ -850,6 +856,6 @@ def pareto(problem, evaluator):
         if c.rows and c.surrogate.get("fmss") is not None and \
                 np.all(_relimited(c, evaluator, rms_factor=math.inf) >= 0):
             ratio = float(np.max(c.surrogate["deflection_rms_pct"] / evaluator.rms_reference))
-            cloud.append([c.fmss, ratio, float(min(c.loops[a]["pm_deg"] for a in AXES))])
+            cloud.append([c.fmss, ratio, _free_min_pm(c, problem)])
     return {"activity": activity, "phase_margin": phase, "cloud": cloud,
-            "evaluations": evaluator.evaluations}
+            "rms_factors": list(PARETO_RMS_FACTORS), "evaluations": evaluator.evaluations}
