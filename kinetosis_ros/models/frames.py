@@ -110,6 +110,12 @@ body_from_head = head_from_body
 """E -> FRD is the same sign flip."""
 
 
+def specific_force_head(a_head, g=G_MPS2):
+    """Accelerometer reading in E (m/s^2, ``+g`` on z at rest) from the perturbation specific
+    force ``a_head`` (the reading minus its level 1-g trim, SPEC §1): ``a_head + (0, 0, g)``."""
+    return np.asarray(a_head, dtype=float) + np.array([0.0, 0.0, g])
+
+
 def omega_head_from_body_rates(pqr_frd):
     """Body rates (p, q, r) FRD, rad/s -> ``omega_E = (p, -q, -r)``."""
     return head_from_body(pqr_frd)

@@ -106,3 +106,61 @@ class SVCParams:
 def default_svc_params():
     """The paper-calibrated helicopter set (SPEC §4)."""
     return SVCParams()
+
+
+def _in1_severity():
+    return SeverityParams(b_mps2=0.5, n=2.0, tau_I_s=720.0, P=85.0)
+
+
+@dataclass(frozen=True)
+class IN1Params:
+    """The published 6-DOF SVC model "IN1" (Inoue, Liu & Wada 2023; Wada & Bos 2025).
+
+    Defaults are the IN1 set of Inoue, Liu & Wada (2023), as in ``setSVCIN1Param.m`` of the
+    authors' MATLAB reference (GitHub wachan459/6DoF-SVC_model-IN1_Vestibular, MIT, 2025).
+    Time constants in s, gains dimensionless (``K_vc`` in 1/s).  The severity stage gives the
+    motion sickness incidence MSI in % (``P = 85``).
+
+    References
+    ----------
+    Inoue S., Liu H., Wada T. (2023). Revisiting motion sickness models based on SVC theory
+        considering motion perception. SAE Technical Paper 2023-01-0176.
+    Wada T., Bos J.E. (2025). Theoretical considerations on models of vestibular self-motion
+        perception as inherent in computational frameworks of motion sickness. Biological
+        Cybernetics 119, 22.
+    """
+
+    K_a: float = 0.1
+    """Internal-model gain of the inertial acceleration (IN1, SAE 2023)."""
+    K_omega: float = 0.1
+    """Internal-model gain of the angular velocity (IN1, SAE 2023; the paper's model: 0.8)."""
+    K_omegac: float = 10.0
+    """Feedback gain of the canal-rate deviation (IN1, SAE 2023)."""
+    K_vc: float = 5.0
+    """Feedback gain of the integrated vertical conflict, 1/s (IN1, SAE 2023)."""
+    K_ac: float = 0.5
+    """Feedback gain of the sensed acceleration ``(f - v) + v_hat`` (proportional in IN1)."""
+    tau_d_s: float = 7.0
+    """Dominant time constant of the semicircular canals, s."""
+    tau_a_s: float = 190.0
+    """Adaptation time constant of the semicircular canals, s."""
+    tau_s: float = 2.0
+    """Otolith low-pass time constant, s, one value for every axis (IN1, SAE 2023)."""
+    severity: SeverityParams = field(default_factory=_in1_severity)
+    """Hill b = 0.5 m/s^2, n = 2; lag tau_I = 720 s; P = 85 % (IN1, SAE 2023)."""
+    g_mps2: float = G_MPS2
+    """Magnitude the gravity estimate is held at, m/s^2 (reference: 9.81)."""
+
+    def replace(self, **changes):
+        return replace(self, **changes)
+
+    def to_dict(self):
+        return asdict(self)
+
+    def as_kernel_array(self):
+        """Flat float64 array in the order the compiled kernel reads it."""
+        return np.array(
+            [self.K_a, self.K_omega, self.K_omegac, self.K_vc, self.K_ac,
+             self.tau_d_s, self.tau_a_s, self.tau_s, self.g_mps2],
+            dtype=np.float64,
+        )

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinetosis_ros.errors import InputError
+from kinetosis_ros.models.canals import adapted_canal_states, canal_rate, internal_canal_rate
 from kinetosis_ros.models.frames import HeadInputs
 from kinetosis_ros.models.jit import njit, numba, numba_wanted, prange
 from kinetosis_ros.models.parameters import SVCParams
@@ -71,8 +72,8 @@ def rhs_numpy(x, a, omega, g, params):
     td, ta = p.tau_d_s, p.tau_a_s
 
     f = a + g
-    omega_s = omega - (td + ta) / (td * ta) * xi2 - xi1 / (td * ta)
-    omega_hat = (p.K_omega * omega + p.K_omegac * (omega_s + z)) / (1.0 + p.K_omegac)
+    omega_s = canal_rate(omega, xi1, xi2, td, ta)
+    omega_hat = internal_canal_rate(omega, omega_s, z, p.K_omega, p.K_omegac)
     f_hat = p.K_a * a + p.K_ac * da_I + p.K_vc * dv_I
 
     dx = np.empty_like(x)
@@ -97,8 +98,8 @@ def equilibrium_state(a, omega, g, params):
     S = STATE_SLICES
     x[..., S["v"]] = f
     x[..., S["v_hat"]] = f
-    x[..., S["xi1"]] = params.tau_d_s * params.tau_a_s * omega
-    x[..., S["z"]] = params.K_omega * omega
+    xi1, xi2, z = adapted_canal_states(omega, params.tau_d_s, params.tau_a_s, params.K_omega)
+    x[..., S["xi1"]], x[..., S["xi2"]], x[..., S["z"]] = xi1, xi2, z
     x[..., S["dv_I"]] = (f - params.K_a * a) / params.K_vc
     return x
 
