@@ -3,13 +3,13 @@
 The figure functions here (:func:`plot_bode`, :func:`plot_pitch_sweep`) are also used by
 ``kinetosis report``.
 """
-import csv
 import sys
 
 import numpy as np
 
 from kinetosis_ros.cli.common import emit_json, matplotlib_pyplot
 from kinetosis_ros.errors import InputError
+from kinetosis_ros.io.tables import read_csv_columns
 from kinetosis_ros.models import calibration
 from kinetosis_ros.models.bos_bles import BosBlesParams, simulate_bos_bles
 from kinetosis_ros.models.iso2631 import msdv_z
@@ -190,47 +190,15 @@ def plot_pitch_sweep(path, result):
 
 def read_acceleration_csv(path, time_column=None, column=None):
     """(t_s, a_z) arrays from a CSV with a header row; raises InputError naming the problem."""
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            reader = csv.reader(f)
-            header = next(reader, None)
-            if not header:
-                raise InputError(f"{path}: empty file (a header row is required)")
-            header = [h.strip() for h in header]
-            rows = list(reader)
-    except OSError as exc:
-        raise InputError(f"{path}: {exc.strerror}") from None
-    t_name = time_column or ("t" if "t" in header else header[0])
-    a_name = column or ("az" if "az" in header else (header[1] if len(header) > 1 else None))
-    for name in (t_name, a_name):
-        if name not in header:
-            raise InputError(f"{path}: no column {name!r}; columns are {header}")
-    ti, ai = header.index(t_name), header.index(a_name)
-    values = []
-    for line, row in enumerate(rows, start=2):  # line 1 is the header
-        if not row:
-            continue
-        try:
-            values.append([float(row[ti]), float(row[ai])])
-        except IndexError:
-            raise InputError(f"{path}, line {line}: {len(row)} field(s), the header has "
-                             f"{len(header)}") from None
-        except ValueError:
-            name, cell = (t_name, row[ti]) if not _is_number(row[ti]) else (a_name, row[ai])
-            what = "empty cell" if not cell.strip() else f"not a number: {cell.strip()!r}"
-            raise InputError(f"{path}, line {line}, column {name!r}: {what}") from None
-    data = np.array(values, dtype=float).reshape(-1, 2)
-    if data.shape[0] < 2:
-        raise InputError(f"{path}: need at least two data rows")
-    return data[:, 0], data[:, 1]
+    chosen = []
 
+    def choose(header):
+        chosen.append(time_column or ("t" if "t" in header else header[0]))
+        chosen.append(column or ("az" if "az" in header else (header[1] if len(header) > 1 else None)))
+        return chosen
 
-def _is_number(text):
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+    columns = read_csv_columns(path, choose)
+    return columns[chosen[0]], columns[chosen[1]]
 
 
 def _uniform_acceleration(args):

@@ -104,7 +104,7 @@ class BagScorer:
         self.dt_ns = None
         self.t0_ns = None
         self.msdv = None
-        self.gyro = None  # (last omega, last gravity) when integrating the gravity direction
+        self.gyro = None  # (last s, last omega, last gravity) when integrating the gravity direction
         self.notes = list(bag.notes)
         self.grid_samples = 0
         self.fmss_max = {n: -np.inf for n in self.models}
@@ -233,27 +233,20 @@ class BagScorer:
         return head_inputs_from_imu(s, odom[:, src.ODOM_W], q)
 
     def _head_inputs_gyro(self, s, omega):
-        from kinetosis_ros.models.frames import HeadInputs, body_from_head, gravity_head_from_rates
+        from kinetosis_ros.models.frames import head_inputs_from_rates
 
         dt = self.dt_ns / NS_PER_S
         if isinstance(self.gyro, str):
             n = max(1, min(len(s), int(round(1.0 / dt))))
             mean_s = s[:n].mean(axis=0)
             g0 = -STANDARD_GRAVITY_MPS2 * mean_s / np.linalg.norm(mean_s)
-            gravity = gravity_head_from_rates(omega, dt, gravity_head_0=g0)
+            inputs = head_inputs_from_rates(s, omega, dt, g0, STANDARD_GRAVITY_MPS2)
         else:
-            last_w, last_g = self.gyro
-            gravity = gravity_head_from_rates(np.vstack([last_w, omega]), dt,
-                                              gravity_head_0=last_g)[1:]
-        self.gyro = (omega[-1], gravity[-1])
-        # g_E = g (-sin th, -sin ph cos th, -cos ph cos th) (models.frames.gravity_head_from_euler)
-        g_norm = np.linalg.norm(gravity, axis=-1)
-        theta = np.arcsin(np.clip(-gravity[:, 0] / g_norm, -1.0, 1.0))
-        phi = np.arctan2(-gravity[:, 1], -gravity[:, 2])
-        a_head = s - np.array([0.0, 0.0, STANDARD_GRAVITY_MPS2])
-        return HeadInputs(a_head=a_head, omega_head=omega, gravity_head=gravity,
-                          euler_body=np.column_stack([phi, theta, np.zeros_like(phi)]),
-                          a_body=body_from_head(a_head))
+            last_s, last_w, last_g = self.gyro
+            inputs = head_inputs_from_rates(np.vstack([last_s, s]), np.vstack([last_w, omega]), dt,
+                                            last_g, STANDARD_GRAVITY_MPS2).take(slice(1, None))
+        self.gyro = (s[-1], omega[-1], inputs.gravity_head[-1])
+        return inputs
 
     # ---- models ---------------------------------------------------------------------------
     def _score(self, t_ns, values):

@@ -110,7 +110,7 @@ body_from_head = head_from_body
 """E -> FRD is the same sign flip."""
 
 
-def specific_force_head(a_head, g=G_MPS2):
+def specific_force_head(a_head, g=STANDARD_GRAVITY_MPS2):
     """Accelerometer reading in E (m/s^2, ``+g`` on z at rest) from the perturbation specific
     force ``a_head`` (the reading minus its level 1-g trim, SPEC §1): ``a_head + (0, 0, g)``."""
     return np.asarray(a_head, dtype=float) + np.array([0.0, 0.0, g])
@@ -381,6 +381,45 @@ def head_inputs_from_imu(specific_force_flu, angular_velocity_flu, orientation_x
         euler_body=euler,
         a_body=body_from_head(a_head),
     )
+
+
+def head_inputs_from_rates(specific_force_flu, angular_velocity_flu, dt, gravity_head_0=None,
+                           g=STANDARD_GRAVITY_MPS2):
+    """Model inputs from IMU samples without orientation: gravity tracked from the rates.
+
+    The gravity seen in the head follows Eq. 3 (:func:`gravity_head_from_rates`) from
+    ``gravity_head_0``, by default opposite the first specific-force sample, scaled to ``g``
+    (the head is taken to be at rest then).  Euler angles (for the linear model) come from the
+    gravity direction; the heading is not observable and is 0.
+
+    Parameters
+    ----------
+    specific_force_flu, angular_velocity_flu : array (T, 3)
+        Accelerometer reading (m/s^2, +g up at rest) and angular velocity (rad/s), base_link FLU.
+    dt : float
+        Sample interval, s.
+    gravity_head_0 : array (3,), optional
+        Gravity seen in E at the first sample, m/s^2.
+    """
+    s = _check_state_array("specific_force_flu", specific_force_flu, 3)
+    omega = _check_state_array("angular_velocity_flu", angular_velocity_flu, 3)
+    if s.shape != omega.shape:
+        raise InputError(f"specific force {s.shape} and angular velocity {omega.shape} differ in shape")
+    if gravity_head_0 is None:
+        first = s[..., 0, :]
+        norm = np.linalg.norm(first, axis=-1, keepdims=True)
+        if np.any(~(norm > 1e-6)):
+            raise InputError("the first specific-force sample is zero: no gravity direction to start from")
+        gravity_head_0 = -g * first / norm
+    gravity = gravity_head_from_rates(omega, dt, gravity_head_0=gravity_head_0)
+    # g_E = g (-sin th, -sin ph cos th, -cos ph cos th) (gravity_head_from_euler)
+    g_norm = np.linalg.norm(gravity, axis=-1)
+    theta = np.arcsin(np.clip(-gravity[..., 0] / g_norm, -1.0, 1.0))
+    phi = np.arctan2(-gravity[..., 1], -gravity[..., 2])
+    a_head = s - np.array([0.0, 0.0, g])
+    return HeadInputs(a_head=a_head, omega_head=omega, gravity_head=gravity,
+                      euler_body=np.stack([phi, theta, np.zeros_like(phi)], axis=-1),
+                      a_body=body_from_head(a_head))
 
 
 def imu_from_body_states(states, state_derivatives, g=STANDARD_GRAVITY_MPS2):

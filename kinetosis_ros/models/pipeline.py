@@ -5,14 +5,17 @@ study scores motion the same way.
 """
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import head_inputs_from_body_states, head_inputs_from_imu
+from kinetosis_ros.models.svc_in1 import IN1SVC
 from kinetosis_ros.models.svc_linear import LinearSVC
 from kinetosis_ros.models.svc_nonlinear import NonlinearSVC
 
-MODELS = {"nonlinear": NonlinearSVC, "linear": LinearSVC}
+MODELS = {"nonlinear": NonlinearSVC, "linear": LinearSVC, "in1": IN1SVC}
+"""Models by name: the paper's nonlinear and linear SVC models (FMSS 0-20) and the published
+IN1 model (MSI %)."""
 
 
 def make_model(name, params=None):
-    """A model by name: 'nonlinear' or 'linear'."""
+    """A model by name: 'nonlinear', 'linear' or 'in1'."""
     try:
         return MODELS[name](params)
     except KeyError:

@@ -131,19 +131,18 @@ def equilibrium_state(f, omega, params):
     return x
 
 
-def _renormalise_gravity(x, g_mps2):
-    S = STATE_SLICES["g"]
-    x[:, S] *= g_mps2 / np.linalg.norm(x[:, S], axis=-1, keepdims=True)
-    return x
-
-
 def _integrate_numpy(u, dt, n_sub, x, params, method):
     """Integrate over samples u (B, T, 6) = [f, omega]; returns conflict (B, T, 3), x (B, 21)."""
-    B, T, _ = u.shape
-    conflict = np.empty((B, T, 3))
+    conflict = np.empty(u.shape[:2] + (3,))
+    x = np.array(x, dtype=float)
+    with np.errstate(all="ignore"):   # a diverging run is reported by the caller, not warned
+        return _integrate_numpy_steps(u, dt, n_sub, x, params, method, conflict)
+
+
+def _integrate_numpy_steps(u, dt, n_sub, x, params, method, conflict):
+    T = u.shape[1]
     h = dt / n_sub
     S = STATE_SLICES
-    x = np.array(x, dtype=float)
 
     def rhs(state, inputs):
         return rhs_numpy(state, inputs[:, 0:3], inputs[:, 3:6], params)
@@ -166,6 +165,12 @@ def _integrate_numpy(u, dt, n_sub, x, params, method):
                 x = _renormalise_gravity(x, params.g_mps2)
         conflict[:, k] = x[:, S["v"]] - x[:, S["v_hat"]]
     return conflict, x
+
+
+def _renormalise_gravity(x, g_mps2):
+    S = STATE_SLICES["g"]
+    x[:, S] *= g_mps2 / np.linalg.norm(x[:, S], axis=-1, keepdims=True)
+    return x
 
 
 # --------------------------------------------------------------------------------------------
@@ -231,7 +236,10 @@ def _rhs_kernel(x, u, q, dx):
 
 @_njit(cache=True, inline="always")
 def _renormalise_gravity_kernel(x, g_mps2):
-    scale = g_mps2 / math.sqrt(x[18] * x[18] + x[19] * x[19] + x[20] * x[20])
+    norm = math.sqrt(x[18] * x[18] + x[19] * x[19] + x[20] * x[20])
+    if not norm > 0.0:    # diverged (inf/NaN): leave it for the caller's finiteness check
+        return
+    scale = g_mps2 / norm
     x[18] *= scale
     x[19] *= scale
     x[20] *= scale
@@ -430,6 +438,11 @@ class IN1SVC:
                                     INTEGRATORS[self.integrator])
         if not first_call:
             conflict = conflict[:, 1:]
+        if not np.all(np.isfinite(conflict)):
+            raise InputError(
+                f"IN1 diverged (non-finite conflict): inputs far outside any physical motion "
+                f"(max |f| {np.abs(u[..., 0:3]).max():.3g} m/s^2, max |omega| "
+                f"{np.abs(u[..., 3:6]).max():.3g} rad/s)")
         conflict = conflict.reshape(batch + conflict.shape[-2:])
         msi, lag = severity_score(conflict, dt, self.params.severity, state.lag)
         new_state = IN1State(x=x_end.reshape(batch + (N_STATES,)), last_input=u[..., -1, :], lag=lag)

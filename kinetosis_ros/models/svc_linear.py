@@ -338,6 +338,8 @@ class LinearSVC:
     """
 
     name = "linear"
+    score_name = "fmss"
+    score_label = "FMSS (0-20)"
 
     def __init__(self, params=None, use_numba=None):
         self.params = params or SVCParams()

@@ -291,6 +291,11 @@ class SVCResult:
     fmss: np.ndarray
     state: SVCState
 
+    @property
+    def score(self):
+        """The model's sickness score: FMSS, 0-20 (IN1's results give MSI % here)."""
+        return self.fmss
+
 
 def check_dt(dt):
     dt = float(dt)
@@ -320,6 +325,8 @@ class NonlinearSVC:
     """
 
     name = "nonlinear"
+    score_name = "fmss"
+    score_label = "FMSS (0-20)"
 
     def __init__(self, params=None, max_step_s=DEFAULT_MAX_STEP_S, use_numba=None):
         self.params = params or SVCParams()
