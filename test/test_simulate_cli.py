@@ -97,7 +97,7 @@ def bad_file(tmp_path, kind):
     if kind == "text":
         path = tmp_path / "x.csv"
         path.write_text(HEADER + "\n0,0,0,0,0,0,9.81\n0.01,0,0,0,zero,0,9.81\n")
-        return str(path), "unreadable number"
+        return str(path), "line 3, column 'fx': not a number: 'zero'"
     if kind == "empty":
         path = tmp_path / "x.csv"
         path.write_text("")
