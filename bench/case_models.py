@@ -1,4 +1,4 @@
-"""Cases 1 and 2: the kinetosis models on one 1-hour, 100 Hz IMU stream.
+"""Cases 1-3: the kinetosis models on one 1-hour, 100 Hz IMU stream.
 
 1. ``nonlinear_vs_solve_ivp``: :class:`NonlinearSVC` (numba RK4 kernel, first-order hold)
    against ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-6) on the same equations
@@ -7,6 +7,8 @@
 2. ``linear_vs_nonlinear``: :class:`LinearSVC` against our nonlinear path on the same inputs;
    the linear conflict is checked against an independent path, ``scipy.signal.lsim`` of the
    21-state linearisation ``A_MS, B_MS`` (Eq. 14/15).
+3. ``in1_vs_solve_ivp``: :class:`IN1SVC` (issue 10) against ``solve_ivp`` RK45 on
+   :func:`svc_in1.rhs_numpy`, as case 1.
 
 "ours" times ``model.simulate(HeadInputs, dt)`` (the model, severity included); the IMU -> head
 inputs conversion is the same for every model and is reported separately.
@@ -245,3 +247,100 @@ def case_linear(quick=False):
         reference="scipy.signal.lsim of svc_linear.analytic_matrices (21 states)",
         reference_samples=n, conflict_max_abs_diff_mps2=conflict_diff, fmss_max_abs_diff=fmss_diff,
         fmss_final_linear=float(res_lin.fmss[-1]))
+
+
+# ---------------------------------------------------------------------------------------------
+# Case: IN1 (issue 10)
+# ---------------------------------------------------------------------------------------------
+MSI_TOL_PCT = 5e-3
+"""Largest MSI difference, percentage points, that counts as equal accuracy: the FMSS
+tolerance scaled from the 0-20 scale to IN1's P = 85 %."""
+
+
+def solve_ivp_in1_conflict(f_head, omega_head, dt_s, params, x0, rtol=1e-6):
+    """IN1 conflict (T, 3) at the samples from ``solve_ivp`` RK45 on :func:`svc_in1.rhs_numpy`,
+    inputs linear between samples (the kernel's hold).  Returns ``(conflict, n_rhs)``."""
+    from scipy.integrate import solve_ivp
+
+    from kinetosis_ros.models.svc_in1 import STATE_SLICES, rhs_numpy
+
+    u = np.concatenate([f_head, omega_head], axis=-1)
+    T = u.shape[0]
+    t_eval = np.arange(T) * dt_s
+    n_eval = [0]
+
+    def rhs(t, x):
+        n_eval[0] += 1
+        pos = t / dt_s
+        k = min(int(pos), T - 2)
+        ui = u[k] + (u[k + 1] - u[k]) * (pos - k)
+        return rhs_numpy(x[None], ui[None, 0:3], ui[None, 3:6], params)[0]
+
+    sol = solve_ivp(rhs, (0.0, t_eval[-1]), np.asarray(x0, float).ravel(), method="RK45",
+                    rtol=rtol, t_eval=t_eval)
+    if sol.status != 0:
+        raise RuntimeError(f"solve_ivp failed: {sol.message}")
+    y = sol.y.T
+    return y[:, STATE_SLICES["v"]] - y[:, STATE_SLICES["v_hat"]], n_eval[0]
+
+
+def case_in1(quick=False):
+    from kinetosis_ros.models.frames import specific_force_head
+    from kinetosis_ros.models.severity import severity_score
+    from kinetosis_ros.models.svc_in1 import IN1SVC
+
+    inputs = stream_inputs()
+    T = inputs.n_samples
+    model = IN1SVC()
+    if not model.use_numba:
+        log("warning: numba is off (KINETOSIS_NO_NUMBA or not installed): the numpy path is timed")
+    t0 = time.perf_counter()
+    model.simulate(inputs.take(slice(0, 100)), DT_S)  # compile / load from numba's cache
+    warm_up_s = time.perf_counter() - t0
+    log(f"in1: warm-up {warm_up_s:.2f} s; timing 1 h stream")
+    ours_s, ours_all, ours = time_min(lambda: model.simulate(inputs, DT_S), repeats=5,
+                                      min_total_s=1.0)
+
+    slice_s = 300.0 if quick else DURATION_S
+    n = int(round(slice_s * RATE_HZ)) + 1
+    f = specific_force_head(inputs.a_head[:n], model.params.g_mps2)
+    w = inputs.omega_head[:n]
+    x0 = model.initial_state(f, w).x
+    log(f"in1: solve_ivp RK45 baseline on {slice_s:.0f} s of data")
+    t0 = time.perf_counter()
+    conflict_ref, n_eval = solve_ivp_in1_conflict(f, w, DT_S, model.params, x0)
+    msi_ref, _ = severity_score(conflict_ref, DT_S, model.params.severity)
+    baseline_slice_s = time.perf_counter() - t0
+    baseline_s = baseline_slice_s * (T - 1) / (n - 1)
+
+    msi_diff = float(np.max(np.abs(ours.msi_pct[:n] - msi_ref)))
+    conflict_diff = float(np.max(np.abs(ours.conflict_head[:n] - conflict_ref)))
+    n_np = int(round((20.0 if quick else 60.0) * RATE_HZ)) + 1
+    fallback = IN1SVC(use_numba=False).simulate(inputs.take(slice(0, n_np)), DT_S)
+    fallback_diff = float(np.max(np.abs(fallback.conflict_head - ours.conflict_head[:n_np])))
+
+    ratio = baseline_s / ours_s
+    realtime = DURATION_S / ours_s
+    checks = [
+        Check("speed-up vs solve_ivp", ratio, ">= 100", ratio >= 100.0),
+        Check("real-time factor", realtime, ">= 10000", realtime >= 10_000.0),
+        Check("max |MSI ours - solve_ivp| %", msi_diff, f"< {MSI_TOL_PCT:g}", msi_diff < MSI_TOL_PCT),
+        Check("max |conflict ours - solve_ivp| m/s^2", conflict_diff, f"< {CONFLICT_TOL_MPS2:g}",
+              conflict_diff < CONFLICT_TOL_MPS2),
+        Check("max |conflict numba - numpy fallback| m/s^2", fallback_diff, "< 1e-9",
+              fallback_diff < 1e-9),
+    ]
+    extra = {
+        "samples": T, "duration_s": DURATION_S, "rate_hz": RATE_HZ, "realtime_factor": realtime,
+        "ours_all_s": ours_all, "numba": model.use_numba, "warm_up_s": warm_up_s,
+        "baseline_rhs_evaluations": n_eval, "baseline_rtol": 1e-6,
+        "msi_final_pct_ours": float(ours.msi_pct[-1]), "msi_final_pct_compared": float(msi_ref[-1]),
+        "msi_max_abs_diff_pct": msi_diff, "conflict_max_abs_diff_mps2": conflict_diff,
+        "numpy_fallback_samples": n_np, "numpy_fallback_max_conflict_diff_mps2": fallback_diff,
+    }
+    if n < T:
+        extra["baseline_extrapolated_from_s"] = slice_s
+        extra["baseline_measured_s"] = baseline_slice_s
+    return case_result("in1_vs_solve_ivp", ours_s, baseline_s, ratio,
+                       ">= 100x solve_ivp (MSI diff < 5e-3 %), >= 10000x real time", checks,
+                       ratio_definition="baseline_s / ours_s", **extra)

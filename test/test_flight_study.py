@@ -201,3 +201,21 @@ def test_actuator_and_delay_in_the_study_loop(designs, ceti):
     with pytest.raises(InputError, match="aggressive: the closed loop is unstable with"):
         study.simulate_fmss(designs, ceti, unmodelled=UnmodelledDynamics(
             actuator_bandwidth_rad_s=40.0, delay_s=0.1), **kw)
+
+
+def test_in1_runs_beside_the_paper_model_independent_of_the_chunking(designs, ceti):
+    # Issue 10: IN1 beside the paper's model in the study; its MSI must not depend on the
+    # chunking, and running it must not change the paper's model.
+    kw = dict(duration_s=60.0, dt_s=0.05, seeds=(2,), in1=True)
+    a = study.simulate_fmss(designs[:1], ceti, chunk_s=60.0, **kw)
+    b = study.simulate_fmss(designs[:1], ceti, chunk_s=7.0, **kw)
+    np.testing.assert_allclose(a.msi_in1_final, b.msi_in1_final, rtol=1e-10)
+    np.testing.assert_allclose(a.fmss_final, b.fmss_final, rtol=1e-10)
+    assert a.msi_in1_final.shape == (1, 1) and a.msi_in1_trace.shape == a.fmss_trace.shape
+    assert a.msi_in1_final[0, 0] > 0
+    # The paper's model is unchanged by also running IN1.
+    plain = study.simulate_fmss(designs[:1], ceti, chunk_s=60.0, duration_s=60.0, dt_s=0.05, seeds=(2,))
+    np.testing.assert_array_equal(plain.fmss_final, a.fmss_final)
+    assert plain.msi_in1_final is None
+    summary = study.summarize(a, designs[:1])[designs[0].name]
+    assert summary["msi_in1_final_mean_pct"] == pytest.approx(a.msi_in1_final[0, 0])

@@ -177,3 +177,24 @@ def test_unreadable_cell_is_named_by_line_and_column(tmp_path, body, message):
     proc = run("msdv", str(path), check=False)
     assert proc.returncode == 2 and message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr and "could not convert" not in proc.stderr
+
+
+def test_pitch_sweep_with_in1_and_vertical_sweep_json(tmp_path):
+    # Issue 10: --model all adds IN1's MSI to Fig. 3; vertical-sweep gives both models' peaks.
+    png = tmp_path / "fig3_in1.png"
+    doc = json.loads(run("pitch-sweep", "--json", "--model", "all", "--fmin", "0.1", "--fmax", "0.4",
+                         "--points", "4", "--duration", "300", "--dt", "0.02", "--plot", str(png)).stdout)
+    assert len(doc["msi_in1_pct"]) == len(doc["fmss_nonlinear"]) == len(doc["freq_hz"])
+    assert 0.1 <= doc["peak_hz_in1"] <= 0.4 and doc["models"] == ["linear", "nonlinear", "in1"]
+    assert png.stat().st_size > 10000
+    only = json.loads(run("pitch-sweep", "--json", "--model", "in1", "--fmin", "0.1", "--fmax", "0.4",
+                          "--points", "3", "--duration", "120", "--dt", "0.05").stdout)
+    assert "fmss_linear" not in only and len(only["msi_in1_pct"]) == len(only["freq_hz"])
+    vpng = tmp_path / "vertical.png"
+    v = json.loads(run("vertical-sweep", "--json", "--points", "6", "--duration", "300",
+                       "--dt", "0.05", "--plot", str(vpng)).stdout)
+    assert set(v["peak_hz"]) == {"nonlinear", "in1"} and len(v["msi_in1_pct"]) == 6
+    assert all(0.05 <= f <= 1.0 for f in v["peak_hz"].values())
+    assert vpng.stat().st_size > 10000
+    bad = run("vertical-sweep", "--fmax", "20", "--dt", "0.05", check=False)
+    assert bad.returncode == 2 and "4 samples per period" in bad.stderr

@@ -55,3 +55,15 @@ def test_fmss_vanishes_above_the_kinetosis_band(sweep):
 def test_calibration_constants_are_the_papers():
     assert calibration.PAPER_FIG3_LINEAR_PEAK_HZ == PAPER_LINEAR_PEAK_HZ
     assert calibration.PAPER_FIG3_NONLINEAR_PEAK_HZ == PAPER_NONLINEAR_PEAK_HZ
+
+
+def test_in1_pitch_sweep_peaks_in_the_kinetosis_band_and_leaves_the_paper_models_alone():
+    # Issue 10: IN1 beside the paper's models on Fig. 3 (shorter grid and exposure here; the
+    # README figure uses the full sweep).  IN1 reads the accelerometer of the same rotation.
+    freq = np.array([0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.5, 1.0])
+    both = pitch_sweep(freq, duration_s=600.0, dt_s=0.02, models=("linear", "nonlinear", "in1"))
+    paper = pitch_sweep(freq, duration_s=600.0, dt_s=0.02)
+    np.testing.assert_array_equal(both.fmss_nonlinear, paper.fmss_nonlinear)
+    assert paper.msi_in1_pct is None
+    assert 0.17 < both.peak_hz_in1 < 0.24
+    assert both.msi_in1_pct.max() > 5.0 and both.msi_in1_pct[-1] < 0.1 * both.msi_in1_pct.max()

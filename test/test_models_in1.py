@@ -256,3 +256,22 @@ def test_parameters_are_the_published_in1_set():
                      tau_a_s=190.0, tau_s=2.0)
     assert {k: getattr(p, k) for k in published} == published
     assert (p.severity.P, p.severity.tau_I_s, p.severity.b_mps2, p.severity.n) == (85.0, 720.0, 0.5, 2.0)
+
+
+def test_vertical_sweep_peak_is_the_analytic_gain_peak():
+    # IN1's MSI after a vertical sine grows with the conflict gain |G(j w)| (analytic, see
+    # analytic_vertical_msi), so the refined sweep peak is the gain's peak; the paper's model
+    # peaks where its own |s / D_z(s)| does (SPEC §3).
+    from kinetosis_ros.models.parameters import SVCParams
+    from kinetosis_ros.models.sweeps import vertical_sweep
+
+    p = IN1Params()
+    w = np.linspace(0.5, 3.0, 200001)
+    s = 1j * w
+    gain = np.abs(s / ((1 + p.K_ac) * p.tau_s * s * s + s + p.K_vc))
+    q = SVCParams()
+    gain_paper = np.abs(s / (s * s + (1 / q.tau_z_s + q.K_ac) * s + q.K_vc / q.tau_z_s))
+    res = vertical_sweep(np.geomspace(0.05, 1.0, 12), duration_s=900.0, dt_s=0.04)
+    assert res.peak_hz["in1"] == pytest.approx(w[np.argmax(gain)] / (2 * np.pi), abs=0.004)
+    assert res.peak_hz["nonlinear"] == pytest.approx(w[np.argmax(gain_paper)] / (2 * np.pi), abs=0.004)
+    assert 0.16 <= res.peak_hz["in1"] <= 0.22

@@ -46,6 +46,10 @@ def register(subparsers):
                     "model; final FMSS mean/std over seeds and the reductions against ads33.")
     _add_sim_args(p, seeds=4)
     p.add_argument("--linear", action="store_true", help="also run the linear kinetosis model")
+    p.add_argument("--model", choices=("paper", "in1", "all"), default="paper",
+                   help="paper (FMSS, default); in1 or all add the published IN1 model's MSI %% "
+                        "on the same motion (the paper's model always runs: the diagnostics "
+                        "come from it)")
     p.add_argument("--sensitivity", action="store_true",
                    help="repeat for light/heavy and medium x 2, 4, 8 (saturation of the Hill term)")
     p.add_argument("--plot", metavar="FILE.png", help="draw the FMSS over time (Fig. 9)")
@@ -256,14 +260,14 @@ def plot_sensitivity(path, designs, axes=("pitch", "roll")):
 # ---- study ---------------------------------------------------------------------------------
 
 def run_presets(level="medium", scale=1.0, seeds=4, duration_s=1200.0, dt_s=DEFAULT_DT_S,
-                linear=False, desc=None, unmodelled=None, cabin=None):
+                linear=False, desc=None, unmodelled=None, cabin=None, in1=False):
     """Run the three presets under one CETI level; returns (designs, run, summary, reductions)."""
     designs = [design_preset(name) for name in PRESET_NAMES]
     ceti = ceti_table(designs[0].plant, level, scale)
     with progress(total=round(duration_s), desc=desc or f"study {level} x{scale:g}") as bar:
         run = simulate_fmss(designs, ceti, duration_s=duration_s, seeds=range(seeds), dt_s=dt_s,
                             linear=linear, progress=lambda s: bar.update(round(s)),
-                            unmodelled=unmodelled, cabin=cabin)
+                            unmodelled=unmodelled, cabin=cabin, in1=in1)
     summary = summarize(run, designs)
     base = summary["ads33"]["fmss_final_mean"]
     reductions = {name: 100.0 * (1.0 - summary[name]["fmss_final_mean"] / base)
@@ -279,7 +283,7 @@ def cmd_study(args):
     cabin = _cabin_from_args(args)
     designs, run, summary, reductions, ceti = run_presets(
         args.turbulence, args.scale, args.seeds, args.duration, args.dt, args.linear,
-        unmodelled=unmodelled, cabin=cabin)
+        unmodelled=unmodelled, cabin=cabin, in1=args.model != "paper")
     for name in PRESET_NAMES:
         summary[name]["paper_fmss_final"] = PAPER_FMSS_FINAL[name]
         summary[name]["controller"] = CONTROLLER_KIND[name]
@@ -306,6 +310,8 @@ def cmd_study(args):
 
         doc["cabin"] = study_seats_document(cabin, run)
         doc["cabin"]["drb_leverage"] = drb_leverage(cabin, args, ceti, unmodelled)
+    if run.msi_in1_final is not None:
+        doc["in1"] = in1_study_document(run)
     if args.sensitivity:
         doc["sensitivity"] = turbulence_sensitivity(args.seeds, args.duration, args.dt)
     if args.plot:
@@ -324,51 +330,7 @@ def cmd_study(args):
               f"theta {s['rms_theta_deg']:.2f} deg")
     for name, value in reductions.items():
         print(f"  reduction {name}: {value:.1f} % (paper {PAPER_REDUCTION_PCT[name]:.0f} %)")
-    if cabin is not None:
-        from kinetosis_ros.cli.cabin import print_study_seats
-
-        print_study_seats(doc["cabin"])
-    return 0
-
-
-def _cabin_from_args(args):
-    from kinetosis_ros.io.cabin import load_cabin
-
-    return load_cabin(args.cabin) if getattr(args, "cabin", None) else None
-
-
-DRB_LEVERAGE_FACTOR = 1.25
-"""How far each axis' DRB is raised from the ``new`` preset to see which one matters most (the
-PI pitch loop reaches at most 2.19 rad/s at PM 60 deg, 1.39x the preset's 1.58)."""
-
-
-def drb_leverage(cabin, args, ceti, unmodelled=None):
-    """Per seat: FMSS reduction (%) of raising the roll DRB, and of raising the pitch DRB, by
-    :data:`DRB_LEVERAGE_FACTOR`
-    from the ``new`` preset (same seeds, paired); which of the two matters most there."""
-    from kinetosis_ros.flight.design import design_acah
-
-    base = design_preset("new")
-    variants = [base]
-    for axis in ("roll", "pitch"):
-        targets = {**base.targets_rad_s, axis: DRB_LEVERAGE_FACTOR * base.targets_rad_s[axis]}
-        variants.append(design_acah(targets, base.kinds, name=f"new_{axis}_x{DRB_LEVERAGE_FACTOR:g}"))
-    with progress(total=round(args.duration), desc="study: DRB leverage per seat") as bar:
-        run = simulate_fmss(variants, ceti, duration_s=args.duration, seeds=range(args.seeds),
-                            dt_s=args.dt, progress=lambda s: bar.update(round(s)),
-                            unmodelled=unmodelled, cabin=cabin)
-    points = [("cg", run.fmss_final)] + [
-        (name, run.seat_fmss_final[..., i]) for i, name in enumerate(run.seat_names)]
-    out = {"factor": DRB_LEVERAGE_FACTOR, "from": "new",
-           "drb_rad_s": {v.name: {a: float(v.targets_rad_s[a]) for a in ("roll", "pitch")}
-                         for v in variants}, "points": []}
-    for name, fmss in points:   # fmss (designs, seeds)
-        roll = float(np.mean(100.0 * (1.0 - fmss[1] / fmss[0])))
-        pitch = float(np.mean(100.0 * (1.0 - fmss[2] / fmss[0])))
-        out["points"].append({"name": name, "reduction_pct": {"roll": roll, "pitch": pitch},
-                              "matters_most": "roll" if roll > pitch else "pitch"})
-    out["same_drb_everywhere"] = len({p["matters_most"] for p in out["points"]}) == 1
-    return out
+        unmodelled=unmodelled, cabin=cabin, in1=args.model != "paper")
 
 
 def turbulence_sensitivity(seeds, duration_s, dt_s):

@@ -1,4 +1,4 @@
-"""Model commands: ``linearize``, ``pitch-sweep``, ``msdv``, ``bos-bles``.
+"""Model commands: ``linearize``, ``pitch-sweep``, ``vertical-sweep``, ``msdv``, ``bos-bles``.
 
 The figure functions here (:func:`plot_bode`, :func:`plot_pitch_sweep`) are also used by
 ``kinetosis report``.
@@ -32,9 +32,12 @@ def register(subparsers):
     p.set_defaults(func=cmd_linearize)
 
     p = subparsers.add_parser(
-        "pitch-sweep", help="Fig. 3: FMSS after a pitch-rate sine, linear vs nonlinear",
+        "pitch-sweep", help="Fig. 3: FMSS after a pitch-rate sine, linear vs nonlinear (and IN1)",
         description="FMSS after DURATION seconds of a pitch-rate sine of AMPLITUDE rad/s (pitch "
-                    "angle its integral from 0), for the linear and the nonlinear model.")
+                    "angle its integral from 0), for the paper's linear and nonlinear model "
+                    "(--model paper, default), the published IN1 model's MSI %% (--model in1), "
+                    "or all three (--model all). Example: kinetosis pitch-sweep --model all "
+                    "--plot fig3.png")
     p.add_argument("--fmin", type=float, default=0.01, help="lowest frequency, Hz (default 0.01)")
     p.add_argument("--fmax", type=float, default=3.0, help="highest frequency, Hz (default 3)")
     p.add_argument("--points", type=int, default=40, help="log-spaced grid points (default 40), "
@@ -43,8 +46,30 @@ def register(subparsers):
     p.add_argument("--duration", type=float, default=1200.0, help="exposure, s (default 1200)")
     p.add_argument("--dt", type=float, default=0.01, help="sample interval, s (default 0.01)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--model", choices=SWEEP_MODEL_CHOICES, default="paper",
+                   help="paper (linear + nonlinear, default), in1, or all")
     p.add_argument("--plot", metavar="FILE.png", help="draw Fig. 3")
     p.set_defaults(func=cmd_pitch_sweep)
+
+    p = subparsers.add_parser(
+        "vertical-sweep", help="score after an upright vertical oscillation against frequency",
+        description="Final score after DURATION seconds of an upright vertical oscillation "
+                    "(accelerometer z = 9.81 + AMPLITUDE sin(2 pi f t)) at log-spaced "
+                    "frequencies: the paper's nonlinear model (FMSS) and IN1 (MSI %%), with "
+                    "each peak refined. The classic vertical-motion result puts it near "
+                    "0.16-0.2 Hz. Example: kinetosis vertical-sweep --duration 7200 --plot v.png")
+    p.add_argument("--fmin", type=float, default=0.05, help="lowest frequency, Hz (default 0.05)")
+    p.add_argument("--fmax", type=float, default=1.0, help="highest frequency, Hz (default 1)")
+    p.add_argument("--points", type=int, default=25, help="log-spaced grid points (default 25)")
+    p.add_argument("--amplitude", type=float, default=1.0,
+                   help="specific-force amplitude, m/s^2 (default 1)")
+    p.add_argument("--duration", type=float, default=7200.0, help="exposure, s (default 7200)")
+    p.add_argument("--dt", type=float, default=0.02, help="sample interval, s (default 0.02)")
+    p.add_argument("--model", choices=SWEEP_MODEL_CHOICES, default="all",
+                   help="paper (nonlinear), in1, or all (default)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--plot", metavar="FILE.png", help="draw score against frequency")
+    p.set_defaults(func=cmd_vertical_sweep)
 
     for name, helptext, func in (
         ("msdv", "ISO 2631-1 MSDV_z and vomiting incidence of a vertical acceleration CSV", cmd_msdv),
@@ -137,50 +162,132 @@ def sweep_grid(fmin, fmax, points):
     return np.unique(np.round(np.concatenate([np.geomspace(fmin, fmax, points), band]), 12))
 
 
+SWEEP_MODEL_CHOICES = ("paper", "in1", "all")
+PITCH_SWEEP_MODELS = {"paper": ("linear", "nonlinear"), "in1": ("in1",),
+                      "all": ("linear", "nonlinear", "in1")}
+VERTICAL_SWEEP_MODELS = {"paper": ("nonlinear",), "in1": ("in1",), "all": ("nonlinear", "in1")}
+
+
+def _check_exposure(duration, dt):
+    if not (duration > 0 and dt > 0):
+        raise InputError("duration and dt must be positive")
+    if dt > duration:
+        raise InputError(f"dt {dt} s is longer than the exposure {duration} s")
+
+
 def cmd_pitch_sweep(args):
     freq = sweep_grid(args.fmin, args.fmax, args.points)
-    if args.duration <= 0 or args.dt <= 0:
-        raise InputError("duration and dt must be positive")
-    result = pitch_sweep(freq, args.amplitude, args.duration, args.dt)
-    doc = {
-        "freq_hz": result.freq_hz,
-        "fmss_linear": result.fmss_linear,
-        "fmss_nonlinear": result.fmss_nonlinear,
-        "peak_hz_linear": result.peak_hz_linear,
-        "peak_hz_nonlinear": result.peak_hz_nonlinear,
-        "paper_peak_hz": {"linear": calibration.PAPER_FIG3_LINEAR_PEAK_HZ,
-                          "nonlinear": calibration.PAPER_FIG3_NONLINEAR_PEAK_HZ},
-        "amplitude_rad_s": args.amplitude,
-        "duration_s": args.duration,
-        "dt_s": args.dt,
-    }
+    _check_exposure(args.duration, args.dt)
+    models = PITCH_SWEEP_MODELS[args.model]
+    result = pitch_sweep(freq, args.amplitude, args.duration, args.dt, models=models)
+    doc = {"freq_hz": result.freq_hz, "models": list(models)}
+    if "linear" in models:
+        doc.update(fmss_linear=result.fmss_linear, fmss_nonlinear=result.fmss_nonlinear,
+                   peak_hz_linear=result.peak_hz_linear, peak_hz_nonlinear=result.peak_hz_nonlinear,
+                   paper_peak_hz={"linear": calibration.PAPER_FIG3_LINEAR_PEAK_HZ,
+                                  "nonlinear": calibration.PAPER_FIG3_NONLINEAR_PEAK_HZ})
+    if "in1" in models:
+        doc.update(msi_in1_pct=result.msi_in1_pct, peak_hz_in1=result.peak_hz_in1)
+    doc.update(amplitude_rad_s=args.amplitude, duration_s=args.duration, dt_s=args.dt)
     if args.plot:
         plot_pitch_sweep(args.plot, result)
         doc["plot"] = args.plot
     if args.json:
         emit_json(doc)
     else:
-        print(f"FMSS peak: linear {result.peak_hz_linear:.3f} Hz (paper 0.18), "
-              f"nonlinear {result.peak_hz_nonlinear:.3f} Hz (paper 0.165)")
+        if "linear" in models:
+            print(f"FMSS peak: linear {result.peak_hz_linear:.3f} Hz (paper 0.18), "
+                  f"nonlinear {result.peak_hz_nonlinear:.3f} Hz (paper 0.165)")
+        if "in1" in models:
+            print(f"IN1 MSI peak: {result.peak_hz_in1:.3f} Hz "
+                  f"({np.nanmax(result.msi_in1_pct):.2f} % on the grid)")
     return 0
 
 
+def cmd_vertical_sweep(args):
+    from kinetosis_ros.models.sweeps import vertical_sweep
+
+    if not (0 < args.fmin < args.fmax) or args.points < 3:
+        raise InputError(f"need 0 < fmin < fmax and at least 3 points, got {args.fmin}, "
+                         f"{args.fmax}, {args.points}")
+    _check_exposure(args.duration, args.dt)
+    if args.fmax > 0.25 / args.dt:
+        raise InputError(f"fmax {args.fmax} Hz needs dt <= {0.25 / args.fmax:.3g} s "
+                         "(4 samples per period)")
+    freq = np.geomspace(args.fmin, args.fmax, args.points)
+    models = VERTICAL_SWEEP_MODELS[args.model]
+    result = vertical_sweep(freq, args.amplitude, args.duration, args.dt, models=models,
+                            band_hz=(args.fmin, args.fmax))
+    doc = {"freq_hz": result.freq_hz, "models": list(models),
+           "amplitude_mps2": args.amplitude, "duration_s": args.duration, "dt_s": args.dt,
+           "peak_hz": result.peak_hz}
+    if "nonlinear" in models:
+        doc["fmss_nonlinear"] = result.scores["nonlinear"]
+    if "in1" in models:
+        doc["msi_in1_pct"] = result.scores["in1"]
+    if args.plot:
+        plot_vertical_sweep(args.plot, result)
+        doc["plot"] = args.plot
+    if args.json:
+        emit_json(doc)
+    else:
+        for name, peak in result.peak_hz.items():
+            label = "IN1 MSI" if name == "in1" else "paper's model FMSS"
+            print(f"{label} peak: {peak:.3f} Hz (max on the grid {np.max(result.scores[name]):.3g})")
+    return 0
+
+
+def plot_vertical_sweep(path, result):
+    """Final score against the frequency of a vertical oscillation, the two 6-DOF models."""
+    plt = matplotlib_pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.axvspan(0.16, 0.2, color="0.88", label="classic peak 0.16-0.2 Hz")
+    lines = []
+    if "nonlinear" in result.scores:
+        lines += ax.semilogx(result.freq_hz, result.scores["nonlinear"], "-s", ms=3, color="tab:orange",
+                             label=f"paper's model, FMSS (peak {result.peak_hz['nonlinear']:.3f} Hz)")
+        ax.set_ylabel("FMSS after exposure (0-20)")
+    if "in1" in result.scores:
+        ax2 = ax.twinx() if "nonlinear" in result.scores else ax
+        lines += ax2.semilogx(result.freq_hz, result.scores["in1"], "-o", ms=3, color="tab:blue",
+                              label=f"IN1, MSI % (peak {result.peak_hz['in1']:.3f} Hz)")
+        ax2.set_ylabel("IN1 MSI after exposure (%)")
+    ax.set_xlabel("vertical oscillation frequency (Hz)")
+    ax.set_title(f"Vertical oscillation, {result.amplitude_mps2:g} m/s² for "
+                 f"{result.duration_s / 3600:.3g} h")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(handles=[ax.patches[0], *lines], fontsize=8, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_pitch_sweep(path, result):
-    """Fig. 3: final FMSS against frequency, both models, kinetosis band shaded."""
+    """Fig. 3: final FMSS against frequency, the paper's two models (and IN1's MSI on a second
+    axis), kinetosis band shaded."""
     plt = matplotlib_pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.axvspan(0.1, 0.5, color="0.9", label="kinetosis band 0.1-0.5 Hz")
-    ax.semilogx(result.freq_hz, result.fmss_linear, "-o", ms=3, label=f"linear (peak {result.peak_hz_linear:.3f} Hz)")
-    ax.semilogx(result.freq_hz, result.fmss_nonlinear, "-s", ms=3,
-                label=f"nonlinear (peak {result.peak_hz_nonlinear:.3f} Hz)")
+    handles = [ax.patches[0]]
+    if np.isfinite(result.peak_hz_linear):
+        handles += ax.semilogx(result.freq_hz, result.fmss_linear, "-o", ms=3,
+                               label=f"linear (peak {result.peak_hz_linear:.3f} Hz)")
+        handles += ax.semilogx(result.freq_hz, result.fmss_nonlinear, "-s", ms=3,
+                               label=f"nonlinear (peak {result.peak_hz_nonlinear:.3f} Hz)")
+    if result.msi_in1_pct is not None:
+        ax_in1 = ax.twinx() if np.isfinite(result.peak_hz_linear) else ax
+        handles += ax_in1.semilogx(result.freq_hz, result.msi_in1_pct, "-^", ms=3, color="tab:green",
+                                   label=f"IN1, MSI % (peak {result.peak_hz_in1:.3f} Hz)")
+        ax_in1.set_ylabel("IN1 MSI after exposure (%)")
     ax.axvspan(result.freq_hz[0], 0.1, color="tab:red", alpha=0.06)
     ax.text(0.012, ax.get_ylim()[1] * 0.05, "pitch excursions > 0.6 rad:\noutside the linearisation",
             fontsize=8, color="tab:red")
     ax.set_xlabel("pitch-rate frequency (Hz)")
-    ax.set_ylabel("FMSS after exposure (0-20)")
-    ax.set_title("FMSS for pitch-rate sines (paper Fig. 3)")
+    if np.isfinite(result.peak_hz_linear):
+        ax.set_ylabel("FMSS after exposure (0-20)")
+    ax.set_title("Sickness after pitch-rate sines (paper Fig. 3)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(handles=handles, fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

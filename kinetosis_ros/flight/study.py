@@ -330,11 +330,16 @@ class TurbulenceRun:
     seat_fmss_linear_final: np.ndarray = None
     seat_fmss_gyro_final: np.ndarray = None
     """The same with omega_dot from the gyro differentiator instead of the plant's states."""
+    msi_in1_final: np.ndarray = None
+    """IN1's MSI (%) at the end, (designs, seeds), when run with ``in1=True``."""
+    msi_in1_trace: np.ndarray = None
+    """IN1's MSI (%) every ``trace_every_s`` (designs, seeds, N), same times as ``fmss_time``."""
 
 
 def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 3),
                   dt_s=DEFAULT_DT_S, chunk_s=60.0, linear=False, trace_every_s=10.0,
-                  progress=None, unmodelled=None, cabin=None, gyro_derivative=False):
+                  progress=None, unmodelled=None, cabin=None, gyro_derivative=False,
+                  in1=False):
     """Closed-loop CETI simulation of every design for every seed, then the nonlinear FMSS.
 
     Parameters
@@ -349,6 +354,8 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
         Length of the chunks streamed through the plant and the kinetosis model, s.
     linear : bool
         Also run the lead's LinearSVC on the same inputs.
+    in1 : bool
+        Also run the published IN1 model (MSI %) on the same motion (issue 10).
     progress : callable, optional
         Called with the number of simulated seconds after every chunk.
     unmodelled : UnmodelledDynamics, optional
@@ -393,8 +400,14 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
         from kinetosis_ros.models.svc_linear import LinearSVC
 
         models["linear"] = LinearSVC()
+    if in1:
+        from kinetosis_ros.models.svc_in1 import IN1SVC
+
+        models["in1"] = IN1SVC()
     svc_state = {k: None for k in models}
-    seats = _SeatRuns(cabin, models, dt_s, gyro_derivative) if cabin is not None else None
+    # Seats: the paper's models only (IN1 is scored at the reference point).
+    paper_models = {k: m for k, m in models.items() if k != "in1"}
+    seats = _SeatRuns(cabin, paper_models, dt_s, gyro_derivative) if cabin is not None else None
     every = max(1, int(round(trace_every_s / dt_s)))
     traces = {k: [] for k in models}
     sums = {"phi": 0.0, "theta": 0.0, "w": 0.0, "u_pct": 0.0, "conflict": 0.0,
@@ -422,9 +435,9 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
         for key, model in models.items():
             res = model.simulate(inputs, dt_s, state=svc_state[key])
             svc_state[key] = res.state
-            fmss_last[key] = res.fmss[..., -1]
+            fmss_last[key] = res.score[..., -1]      # FMSS, or MSI % for IN1
             start = (-(done + 1)) % every if done else 0  # global sample index % every == 0
-            traces[key].append(res.fmss[..., start::every])
+            traces[key].append(res.score[..., start::every])
             if key == "nonlinear":
                 sums["conflict"] += np.sum(np.sum(res.conflict_head**2, axis=-1), axis=-1)
         sums["phi"] += np.sum(states[..., 6] ** 2, axis=-1)
@@ -450,6 +463,8 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
         fmss_final=fmss_last["nonlinear"], fmss_time=np.arange(trace.shape[-1]) * every * dt_s,
         fmss_trace=trace, rms=rms, runtime_s=time.perf_counter() - t0,
         fmss_linear_final=fmss_last.get("linear"),
+        msi_in1_final=fmss_last.get("in1"),
+        msi_in1_trace=np.concatenate(traces["in1"], axis=-1) if in1 else None,
         **(seats.results() if seats is not None else {}),
     )
 
@@ -564,6 +579,11 @@ def summarize(run, designs):
         }
         if run.fmss_linear_final is not None:
             entry["fmss_linear_final_mean"] = float(np.mean(run.fmss_linear_final[i]))
+        if run.msi_in1_final is not None:
+            m = run.msi_in1_final[i]
+            entry["msi_in1_final_mean_pct"] = float(np.mean(m))
+            entry["msi_in1_final_std_pct"] = float(np.std(m, ddof=1)) if m.size > 1 else 0.0
+            entry["msi_in1_final_per_seed_pct"] = [float(v) for v in m]
         out[name] = entry
     return out
 
