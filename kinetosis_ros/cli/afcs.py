@@ -330,7 +330,74 @@ def cmd_study(args):
               f"theta {s['rms_theta_deg']:.2f} deg")
     for name, value in reductions.items():
         print(f"  reduction {name}: {value:.1f} % (paper {PAPER_REDUCTION_PCT[name]:.0f} %)")
-        unmodelled=unmodelled, cabin=cabin, in1=args.model != "paper")
+    if cabin is not None:
+        from kinetosis_ros.cli.cabin import print_study_seats
+
+        print_study_seats(doc["cabin"])
+    if "in1" in doc:
+        d = doc["in1"]
+        print("  IN1 (MSI %): " + ", ".join(
+            f"{n} {d['msi_final_mean_pct'][n]:.3f} +- {d['msi_final_std_pct'][n]:.3f}" for n in PRESETS)
+            + "; reductions " + ", ".join(f"{n} {v:.1f} %" for n, v in d["reduction_pct"].items()))
+    return 0
+
+
+def _cabin_from_args(args):
+    from kinetosis_ros.io.cabin import load_cabin
+
+    return load_cabin(args.cabin) if getattr(args, "cabin", None) else None
+
+
+DRB_LEVERAGE_FACTOR = 1.25
+"""How far each axis' DRB is raised from the ``new`` preset to see which one matters most (the
+PI pitch loop reaches at most 2.19 rad/s at PM 60 deg, 1.39x the preset's 1.58)."""
+
+
+def drb_leverage(cabin, args, ceti, unmodelled=None):
+    """Per seat: FMSS reduction (%) of raising the roll DRB, and of raising the pitch DRB, by
+    :data:`DRB_LEVERAGE_FACTOR`
+    from the ``new`` preset (same seeds, paired); which of the two matters most there."""
+    from kinetosis_ros.flight.design import design_acah
+
+    base = design_preset("new")
+    variants = [base]
+    for axis in ("roll", "pitch"):
+        targets = {**base.targets_rad_s, axis: DRB_LEVERAGE_FACTOR * base.targets_rad_s[axis]}
+        variants.append(design_acah(targets, base.kinds, name=f"new_{axis}_x{DRB_LEVERAGE_FACTOR:g}"))
+    with progress(total=round(args.duration), desc="study: DRB leverage per seat") as bar:
+        run = simulate_fmss(variants, ceti, duration_s=args.duration, seeds=range(args.seeds),
+                            dt_s=args.dt, progress=lambda s: bar.update(round(s)),
+                            unmodelled=unmodelled, cabin=cabin)
+    points = [("cg", run.fmss_final)] + [
+        (name, run.seat_fmss_final[..., i]) for i, name in enumerate(run.seat_names)]
+    out = {"factor": DRB_LEVERAGE_FACTOR, "from": "new",
+           "drb_rad_s": {v.name: {a: float(v.targets_rad_s[a]) for a in ("roll", "pitch")}
+                         for v in variants}, "points": []}
+    for name, fmss in points:   # fmss (designs, seeds)
+        roll = float(np.mean(100.0 * (1.0 - fmss[1] / fmss[0])))
+        pitch = float(np.mean(100.0 * (1.0 - fmss[2] / fmss[0])))
+        out["points"].append({"name": name, "reduction_pct": {"roll": roll, "pitch": pitch},
+                              "matters_most": "roll" if roll > pitch else "pitch"})
+    out["same_drb_everywhere"] = len({p["matters_most"] for p in out["points"]}) == 1
+    return out
+
+
+def in1_study_document(run):
+    """IN1's MSI per preset, reductions against ads33 (of the means, and paired) and ranking."""
+    msi = {name: run.msi_in1_final[i] for i, name in enumerate(run.names)}
+    mean = {n: float(np.mean(v)) for n, v in msi.items()}
+    base = run.names[0]
+    paired = {n: 100.0 * (1.0 - msi[n] / msi[base]) for n in run.names[1:]}
+    return {
+        "msi_final_mean_pct": mean,
+        "msi_final_std_pct": {n: float(np.std(v, ddof=1)) if v.size > 1 else 0.0 for n, v in msi.items()},
+        "reduction_pct": {n: 100.0 * (1.0 - mean[n] / mean[base]) for n in run.names[1:]},
+        "reduction_pct_paired": {n: {"mean": float(np.mean(v)),
+                                     "std": float(np.std(v, ddof=1)) if v.size > 1 else 0.0}
+                                 for n, v in paired.items()},
+        "ranking": sorted(mean, key=mean.get, reverse=True),
+        "ranking_ok": bool(mean["ads33"] > mean["new"] > mean["aggressive"]),
+    }
 
 
 def turbulence_sensitivity(seeds, duration_s, dt_s):
@@ -350,20 +417,28 @@ def turbulence_sensitivity(seeds, duration_s, dt_s):
 
 
 def plot_fmss_traces(path, run):
-    """FMSS over the exposure, mean over seeds with the spread (Fig. 9)."""
+    """FMSS over the exposure, mean over seeds with the spread (Fig. 9); with IN1 run, its MSI
+    (%) in a second panel (issue 10)."""
     plt = matplotlib_pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    panels = [("FMSS (0-20)", run.fmss_trace, "paper's model", PAPER_FMSS_FINAL)]
+    if run.msi_in1_trace is not None:
+        panels.append(("IN1 MSI (%)", run.msi_in1_trace, "IN1", {}))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 4.5 * len(panels)), squeeze=False,
+                             sharex=True)
     t_min = run.fmss_time / 60.0
-    for i, name in enumerate(run.names):
-        mean = run.fmss_trace[i].mean(axis=0)
-        lo, hi = run.fmss_trace[i].min(axis=0), run.fmss_trace[i].max(axis=0)
-        line, = ax.plot(t_min, mean, label=f"{name}: {mean[-1]:.3f} (paper {PAPER_FMSS_FINAL.get(name, '-')})")
-        ax.fill_between(t_min, lo, hi, color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("time (min)")
-    ax.set_ylabel("FMSS (0-20)")
-    ax.set_title(f"Simulated kinetosis severity, {len(run.seeds)} seeds (paper Fig. 9)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    for ax, (ylabel, trace, model, paper) in zip(axes[:, 0], panels):
+        for i, name in enumerate(run.names):
+            mean = trace[i].mean(axis=0)
+            lo, hi = trace[i].min(axis=0), trace[i].max(axis=0)
+            note = f" (paper {paper.get(name, '-')})" if paper else ""
+            line, = ax.plot(t_min, mean, label=f"{name}: {mean[-1]:.3g}{note}")
+            ax.fill_between(t_min, lo, hi, color=line.get_color(), alpha=0.2)
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{model}: simulated kinetosis severity, {len(run.seeds)} seeds"
+                     + (" (paper Fig. 9)" if paper else ""))
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1, 0].set_xlabel("time (min)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
