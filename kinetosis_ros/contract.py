@@ -34,6 +34,12 @@ WORLD_FRAMES = ("odom", "map", "world", "earth")
 MODEL_NAMES = ("nonlinear", "linear")
 """Kinetosis models run by the estimator and the scorer (models.pipeline.make_model)."""
 
+IN1_MODEL = "in1"
+"""The published IN1 6-DOF SVC model (Inoue, Liu & Wada 2023): MSI (%) instead of FMSS."""
+
+SCORED_MODEL_NAMES = MODEL_NAMES + (IN1_MODEL,)
+"""Models ``kinetosis score`` can run (``--model in1|all`` adds IN1)."""
+
 PRESET_NAMES = ("ads33", "new", "aggressive")
 """ACAH design presets of the paper (flight.design.design_preset)."""
 
@@ -82,10 +88,19 @@ MODEL_TOPICS = {
 """Per-model outputs of the estimator (and of ``kinetosis score --out`` result bags):
 conflict dv in base_link (m/s^2); FMSS in x, |dv| in y, the Hill drive ``P h`` in z."""
 
+MSI_TOPIC = ("kinetosis/msi/{model}", VECTOR3_STAMPED)
+"""IN1's score output (``kinetosis score --out`` result bags): MSI (%) in x, |dv| in y, the
+Hill drive ``P h`` (P = 85 %) in z; its conflict goes to ``kinetosis/conflict/in1``."""
+
 
 def model_topic(kind, model):
     """Relative topic of output ``kind`` (``conflict`` or ``fmss``) of kinetosis ``model``."""
     return MODEL_TOPICS[kind][0].format(model=model)
+
+
+def score_topic(model):
+    """Relative topic of a model's score: ``kinetosis/fmss/<model>``, IN1 ``kinetosis/msi/in1``."""
+    return MSI_TOPIC[0].format(model=model) if model == IN1_MODEL else model_topic("fmss", model)
 
 
 TOPIC_CONFLICT = {m: model_topic("conflict", m) for m in MODEL_NAMES}

@@ -13,7 +13,7 @@ from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import head_inputs_from_body_states, head_inputs_from_imu
 from kinetosis_ros.models.parameters import IN1Params
 from kinetosis_ros.models.svc_in1 import IN1SVC, STATE_SLICES, equilibrium_state, rhs_numpy
-from kinetosis_ros.models.svc_nonlinear import _numba
+from kinetosis_ros.models.jit import numba as _numba
 from motion import sine_motion
 
 DT = 0.01

@@ -363,3 +363,44 @@ def test_plot_series_stays_bounded_for_long_bags(monkeypatch, tmp_path):
     step = np.diff(t)
     assert np.allclose(step, step[0]) and step[0] > 0.1  # coarser than 10 Hz, still uniform
     assert result.series["fmss/nonlinear"].shape == t.shape
+
+
+def test_in1_msi_in_json_csv_parquet_and_bag(tmp_path, capsys, clean_bag):
+    """Issue 10: --model all adds IN1's MSI (%) beside the paper's FMSS, in every output; the
+    value equals IN1 on the generating motion (state path), the paper's models are unchanged."""
+    from kinetosis_ros.models.frames import head_inputs_from_body_states
+    from kinetosis_ros.models.svc_in1 import IN1SVC
+
+    code, doc, _ = score_json(capsys, clean_bag, "--model", "all", "--out", tmp_path / "r.csv",
+                              "--plot", tmp_path / "r.png")
+    assert code == 0 and doc["models"] == ["nonlinear", "linear", "in1"]
+    t = np.arange(int(DURATION * RATE) + 1) / RATE
+    x, xdot = MOTION.states(t)
+    expected = IN1SVC().simulate(head_inputs_from_body_states(x, xdot), 1.0 / RATE).msi_pct[-1]
+    assert doc["msi_final_pct"]["in1"] == pytest.approx(expected, rel=0.01)
+    assert doc["msi_final_pct"]["in1"] > 0.01 and "in1" not in doc["fmss_final"]
+    assert doc["msi_max_pct"]["in1"] >= doc["msi_final_pct"]["in1"]
+    plain = score_json(capsys, clean_bag)[1]
+    assert doc["fmss_final"] == plain["fmss_final"]
+    table = np.genfromtxt(tmp_path / "r.csv", delimiter=",", names=True)
+    assert table["msi_pct_in1"][-1] == pytest.approx(doc["msi_final_pct"]["in1"], rel=1e-6)
+    assert "conflict_in1_z" in table.dtype.names and (tmp_path / "r.png").stat().st_size > 10_000
+
+    pq = pytest.importorskip("pyarrow.parquet")
+    assert score_json(capsys, clean_bag, "--model", "in1", "--out", tmp_path / "r.parquet")[0] == 0
+    frame = pq.read_table(tmp_path / "r.parquet")
+    assert frame.column("msi_pct_in1")[-1].as_py() == pytest.approx(doc["msi_final_pct"]["in1"])
+
+    assert score_json(capsys, clean_bag, "--model", "in1", "--out", tmp_path / "result_bag")[0] == 0
+    from kinetosis_ros.io.bags import open_bag
+
+    with open_bag(tmp_path / "result_bag") as bag:
+        assert bag.topics["/kinetosis/msi/in1"].msgtype == rm.VECTOR3_STAMPED
+        last = None
+        for _, _, raw in bag.raw_messages(["/kinetosis/msi/in1"]):
+            last = bag.deserialize(raw, rm.VECTOR3_STAMPED).vector
+    assert last.x == pytest.approx(doc["msi_final_pct"]["in1"], rel=1e-12)
+    ratio = (last.y / 0.5) ** 2
+    assert last.z == pytest.approx(85.0 * ratio / (1 + ratio), rel=1e-9)   # P h with P = 85 %
+    code, out, _ = run_cli(capsys, "score", clean_bag, "--model", "in1")
+    assert code == 0 and "MSI %" in out and "in1" in out

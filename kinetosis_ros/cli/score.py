@@ -10,7 +10,9 @@ from pathlib import Path
 
 from kinetosis_ros.errors import InputError
 
-MODEL_CHOICES = {"nonlinear": ("nonlinear",), "linear": ("linear",), "both": ("nonlinear", "linear")}
+MODEL_CHOICES = {"nonlinear": ("nonlinear",), "linear": ("linear",), "both": ("nonlinear", "linear"),
+                 "in1": ("in1",), "all": ("nonlinear", "linear", "in1")}
+"""--model: the paper's models (FMSS), the published IN1 model (MSI %), or all three."""
 
 
 def register(subparsers):
@@ -26,7 +28,8 @@ def register(subparsers):
     p.add_argument("--odom-topic", help="nav_msgs/Odometry topic (with --accel-topic)")
     p.add_argument("--accel-topic", help="geometry_msgs/AccelStamped topic paired with --odom-topic")
     p.add_argument("--model", choices=sorted(MODEL_CHOICES), default="both",
-                   help="kinetosis model(s) to run (default both)")
+                   help="kinetosis model(s): the paper's nonlinear/linear (both, default; FMSS), "
+                   "in1 (the published IN1 model, MSI %%) or all")
     p.add_argument("--json", action="store_true", help="print only JSON on stdout")
     p.add_argument("--plot", metavar="FILE.png", help="figure of FMSS and conflict over time")
     p.add_argument("--out", metavar="RESULT",
@@ -138,12 +141,14 @@ def print_summary(s):
     table = Table(title=escape(f"kinetosis score: {s['bag']}  [{s['topic']}]"),
                   title_justify="left")
     table.add_column("model")
-    table.add_column("FMSS final", justify="right")
-    table.add_column("FMSS max", justify="right")
+    table.add_column("score")
+    table.add_column("final", justify="right")
+    table.add_column("max", justify="right")
     table.add_column("conflict final x/y/z (m/s^2)", justify="right")
     table.add_column("conflict RMS x/y/z (m/s^2)", justify="right")
     for m in s["models"]:
-        table.add_row(m, f"{s['fmss_final'][m]:.3f}", f"{s['fmss_max'][m]:.3f}",
+        final, peak, kind = _score_of(s, m)
+        table.add_row(m, kind, f"{final:.3f}", f"{peak:.3f}",
                       " ".join(f"{v:+.3f}" for v in s["conflict_final"][m]),
                       " ".join(f"{v:.3f}" for v in s["conflict_rms"][m]))
     console = Console(file=sys.stdout, soft_wrap=True, width=120)
@@ -160,21 +165,40 @@ def print_summary(s):
         console.print(seat_table(s))
 
 
+def _score_of(summary, model):
+    """(final, max, label) of a model's score in a summary: FMSS, or IN1's MSI %."""
+    if model in summary.get("msi_final_pct", {}):
+        return summary["msi_final_pct"][model], summary["msi_max_pct"][model], "MSI %"
+    return summary["fmss_final"][model], summary["fmss_max"][model], "FMSS"
+
+
 def plot_result(result, path):
-    """FMSS per model and conflict components over time, PNG."""
+    """Score per model (FMSS; IN1's MSI % on a second axis) and conflict components, PNG."""
     from kinetosis_ros.cli.common import matplotlib_pyplot
 
     plt = matplotlib_pyplot()
     series, s = result.series, result.summary
     t = series["t_s"]
+    from kinetosis_ros.io.scoring import series_key
+
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for m, style in zip(s["models"], ("-", "--")):
-        axes[0].plot(t, series[f"fmss/{m}"], style, label=f"{m}: final {s['fmss_final'][m]:.2f}")
+    msi_axis = None
+    for m, style in zip(s["models"], ("-", "--", ":")):
+        final, _, kind = _score_of(s, m)
+        ax = axes[0]
+        if kind != "FMSS":
+            msi_axis = msi_axis or axes[0].twinx()
+            ax = msi_axis
+            ax.set_ylabel("MSI (%)")
+        ax.plot(t, series[series_key(m)], style, color="k" if kind != "FMSS" else None,
+                label=f"{m}: final {final:.2f} ({kind})")
         for i, (axis, colour) in enumerate(zip("xyz", ("C0", "C1", "C2"))):
             axes[1].plot(t, series[f"conflict/{m}"][:, i], style, color=colour, lw=0.8,
                          label=f"{m} dv_{axis}")
     axes[0].set_ylabel("FMSS (0-20)")
     axes[0].legend(loc="upper left")
+    if msi_axis is not None:
+        msi_axis.legend(loc="lower right")
     axes[0].set_title(f"{Path(s['bag']).name} [{s['topic']}]  MSDV_z {s['msdv_z']:.2f} m/s^1.5, "
                       f"VI {s['vi_pct']:.2f} %")
     axes[1].set_ylabel("conflict dv (m/s^2), head frame")
@@ -254,7 +278,8 @@ def print_table(rows, models):
     from rich.table import Table
 
     table = Table(title=f"kinetosis score: {len(rows)} bags", title_justify="left")
-    for col in ["bag", "topic", "duration s", *[f"FMSS {m}" for m in models], "MSDV_z",
+    for col in ["bag", "topic", "duration s",
+                *[f"MSI % {m}" if m == "in1" else f"FMSS {m}" for m in models], "MSDV_z",
                 "VI %", "rate Hz", "gaps", "dropped", "status"]:
         table.add_column(col, justify="left" if col in ("bag", "topic", "status") else "right")
     for r in rows:
@@ -264,7 +289,7 @@ def print_table(rows, models):
             continue
         q = r["quality"]
         table.add_row(escape(r["bag"]), escape(r["topic"]), f"{r['duration_s']:.1f}",
-                      *[f"{r['fmss_final'][m]:.3f}" for m in models], f"{r['msdv_z']:.3f}",
+                      *[f"{_score_of(r, m)[0]:.3f}" for m in models], f"{r['msdv_z']:.3f}",
                       f"{r['vi_pct']:.2f}", f"{q['rate_hz']:.2f}", str(q["gaps"]),
                       str(q["dropped_samples"]), "truncated" if q["truncated"] else "ok")
     Console(file=sys.stdout, soft_wrap=True, width=200).print(table)

@@ -8,14 +8,16 @@ Result bag (rosbag2, MCAP storage, standard message types only, the topics and l
 
 * ``/kinetosis/fmss/<model>``: ``geometry_msgs/Vector3Stamped``, ``x`` = FMSS (0..20),
   ``y`` = conflict norm |dv| (m/s^2), ``z`` = Hill drive ``P h`` (the FMSS the lag tends to);
+* ``/kinetosis/msi/in1``: the same for the IN1 model, ``x`` = MSI (%), ``z`` = ``P h`` with
+  P = 85 %;
 * ``/kinetosis/conflict/<model>``: ``geometry_msgs/Vector3Stamped``, conflict dv in
   ``base_link`` (= head frame E), m/s^2.
 
 Header stamps (and log times) are the resampling grid, ``t0 + k dt``: the input stamps for
 uniformly sampled input.
 
-CSV / Parquet columns: ``stamp_ns``, ``t_s`` (from the first sample), ``fmss_<model>``,
-``conflict_<model>_x|y|z``.
+CSV / Parquet columns: ``stamp_ns``, ``t_s`` (from the first sample), ``fmss_<model>`` (IN1:
+``msi_pct_in1``), ``conflict_<model>_x|y|z``.
 """
 from __future__ import annotations
 
@@ -23,16 +25,22 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetosis_ros.contract import FRAME_BODY, absolute, model_topic
+from kinetosis_ros.contract import IN1_MODEL, FRAME_BODY, absolute, model_topic, score_topic
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import ros_messages as rm
 
 
 
-def _severity():
-    from kinetosis_ros.models.parameters import SVCParams
+def _severity(model="nonlinear"):
+    """The severity stage (Hill b, n, P) of a model: P = 20 (FMSS) or 85 % (IN1's MSI)."""
+    from kinetosis_ros.models.parameters import IN1Params, SVCParams
 
-    return SVCParams().severity
+    return (IN1Params() if model == IN1_MODEL else SVCParams()).severity
+
+
+def score_column(model):
+    """CSV/Parquet column of a model's score: ``fmss_<model>``, IN1's ``msi_pct_in1``."""
+    return f"msi_pct_{model}" if model == IN1_MODEL else f"fmss_{model}"
 
 
 def hill_drive(conflict, severity=None):
@@ -44,7 +52,7 @@ def hill_drive(conflict, severity=None):
 
 
 def columns(models):
-    cols = ["stamp_ns", "t_s"] + [f"fmss_{m}" for m in models]
+    cols = ["stamp_ns", "t_s"] + [score_column(m) for m in models]
     for m in models:
         cols += [f"conflict_{m}_{axis}" for axis in "xyz"]
     return cols
@@ -112,7 +120,7 @@ class ParquetSink:
         t_ns = np.asarray(t_ns, np.int64)
         data = {"stamp_ns": t_ns, "t_s": (t_ns - self._t0) * 1e-9}
         for m in self.models:
-            data[f"fmss_{m}"] = np.asarray(fmss[m], float)
+            data[score_column(m)] = np.asarray(fmss[m], float)
         for m in self.models:
             for i, axis in enumerate("xyz"):
                 data[f"conflict_{m}_{axis}"] = np.asarray(conflict[m][:, i], float)
@@ -135,18 +143,18 @@ class BagSink:
 
         self._writer = ResultBagWriter(path)
         self.types = rm.typestore_types(self._writer.typestore)
-        self.severity = _severity()
         self._open = False
 
     def open(self, models):
         self.models = list(models)
+        self.severity = {m: _severity(m) for m in self.models}
         self._writer.__enter__()
         self._open = True
 
     def write(self, t_ns, fmss, conflict):
         for m in self.models:
-            norm, drive = hill_drive(conflict[m], self.severity)
-            fmss_topic, conflict_topic = (absolute(model_topic("fmss", m)),
+            norm, drive = hill_drive(conflict[m], self.severity[m])
+            fmss_topic, conflict_topic = (absolute(score_topic(m)),
                                           absolute(model_topic("conflict", m)))
             for i, stamp in enumerate(np.asarray(t_ns, np.int64).tolist()):
                 self._writer.write(fmss_topic, rm.build_vector3_stamped(

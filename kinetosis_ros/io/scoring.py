@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kinetosis_ros.contract import MODEL_NAMES, NS_PER_S, STANDARD_GRAVITY_MPS2
+from kinetosis_ros.contract import (
+    IN1_MODEL, MODEL_NAMES, NS_PER_S, SCORED_MODEL_NAMES, STANDARD_GRAVITY_MPS2)
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import sources as src
 from kinetosis_ros.io.bags import open_bag
@@ -64,7 +65,7 @@ MAX_SERIES_POINTS = 50_000
 @dataclass
 class ScoreResult:
     summary: dict
-    series: dict  # "t_s", "fmss/<model>" (N,), "conflict/<model>" (N, 3): decimated
+    series: dict  # "t_s", "fmss/<model>" or "msi/in1" (N,), "conflict/<model>" (N, 3): decimated
 
 
 class _Stream:
@@ -79,12 +80,17 @@ class _Stream:
         self.pending = []
 
 
+def series_key(model_name):
+    """Key of a model's score series: ``fmss/<model>``, or ``msi/in1`` for IN1."""
+    return f"{'msi' if model_name == IN1_MODEL else 'fmss'}/{model_name}"
+
+
 def _make_models(names):
     from kinetosis_ros.models.pipeline import make_model
 
-    bad = [n for n in names if n not in MODEL_NAMES]
+    bad = [n for n in names if n not in SCORED_MODEL_NAMES]
     if bad or not names:
-        raise InputError(f"unknown model(s) {bad}; choose from {list(MODEL_NAMES)}")
+        raise InputError(f"unknown model(s) {bad}; choose from {list(SCORED_MODEL_NAMES)}")
     return {name: make_model(name) for name in names}
 
 
@@ -114,7 +120,7 @@ class BagScorer:
         self.conflict_max_norm = {n: 0.0 for n in self.models}
         self.series = {"t_s": []}
         for n in self.models:
-            self.series[f"fmss/{n}"] = []
+            self.series[series_key(n)] = []
             self.series[f"conflict/{n}"] = []
         self.series_step = None
         self.cabin = None  # CabinStream once the grid is known
@@ -260,13 +266,13 @@ class BagScorer:
         self.msdv.update(inputs.a_head[:, 2])
         if self.options.cabin is not None:
             self._score_seats(inputs, dt)
-        fmss, conflict = {}, {}
+        fmss, conflict = {}, {}   # the models' scores: FMSS, or MSI % for IN1
         for name, model in self.models.items():
             res = model.simulate(inputs, dt, state=self.model_state[name])
             self.model_state[name] = res.state
-            fmss[name], conflict[name] = res.fmss, res.conflict_head
-            self.fmss_max[name] = max(self.fmss_max[name], float(np.max(res.fmss)))
-            self.fmss_final[name] = float(res.fmss[-1])
+            fmss[name], conflict[name] = res.score, res.conflict_head
+            self.fmss_max[name] = max(self.fmss_max[name], float(np.max(res.score)))
+            self.fmss_final[name] = float(res.score[-1])
             self.conflict_final[name] = res.conflict_head[-1].copy()
             self.conflict_sq[name] += np.sum(res.conflict_head ** 2, axis=0)
             self.conflict_max_norm[name] = max(self.conflict_max_norm[name], float(
@@ -276,7 +282,7 @@ class BagScorer:
         pick = (np.arange(self.grid_samples, self.grid_samples + len(t_ns)) % self.series_step) == 0
         self.series["t_s"].append((t_ns[pick] - self.t0_ns) / NS_PER_S)
         for name in self.models:
-            self.series[f"fmss/{name}"].append(fmss[name][pick])
+            self.series[series_key(name)].append(fmss[name][pick])
             self.series[f"conflict/{name}"].append(conflict[name][pick])
         self.grid_samples += len(t_ns)
         self._bound_series()
@@ -287,7 +293,11 @@ class BagScorer:
         if self.cabin is None:
             cabin = self.options.cabin
             reference = cabin.imu_position_m if self.source.kind == "imu" else (0.0, 0.0, 0.0)
-            self.cabin = CabinStream(cabin, reference, dt, _make_models(tuple(self.options.models)))
+            paper_models = tuple(m for m in self.options.models if m != IN1_MODEL)
+            if not paper_models:
+                raise InputError("--cabin scores the seats with the paper's models; run them too "
+                                 "(--model all)")
+            self.cabin = CabinStream(cabin, reference, dt, _make_models(paper_models))
         self.cabin.update(inputs)
 
     def _bound_series(self):
@@ -323,8 +333,7 @@ class BagScorer:
             "duration_s": (self.grid_samples - 1) * self.dt_ns / NS_PER_S,
             "dt_s": self.dt_ns / NS_PER_S,
             "models": list(self.models),
-            "fmss_final": dict(self.fmss_final),
-            "fmss_max": {k: float(v) for k, v in self.fmss_max.items()},
+            **self._scores_summary(),
             "conflict_final": {k: v.tolist() for k, v in self.conflict_final.items()},
             "conflict_rms": {k: np.sqrt(v / n).tolist() for k, v in self.conflict_sq.items()},
             "conflict_max_norm": dict(self.conflict_max_norm),
@@ -333,6 +342,16 @@ class BagScorer:
             "quality": q,
             **(self.cabin.summary() if self.cabin is not None else {}),
         }
+
+    def _scores_summary(self):
+        """FMSS of the paper's models under ``fmss_*``, IN1's MSI (%) under ``msi_*_pct``."""
+        out = {"fmss_final": {}, "fmss_max": {}}
+        for name in self.models:
+            final, peak = ("msi_final_pct", "msi_max_pct") if name == IN1_MODEL else \
+                ("fmss_final", "fmss_max")
+            out.setdefault(final, {})[name] = float(self.fmss_final[name])
+            out.setdefault(peak, {})[name] = float(self.fmss_max[name])
+        return out
 
     def _series_arrays(self):
         out = {}

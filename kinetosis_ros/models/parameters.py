@@ -148,7 +148,7 @@ class IN1Params:
     """Otolith low-pass time constant, s, one value for every axis (IN1, SAE 2023)."""
     severity: SeverityParams = field(default_factory=_in1_severity)
     """Hill b = 0.5 m/s^2, n = 2; lag tau_I = 720 s; P = 85 % (IN1, SAE 2023)."""
-    g_mps2: float = G_MPS2
+    g_mps2: float = STANDARD_GRAVITY_MPS2
     """Magnitude the gravity estimate is held at, m/s^2 (reference: 9.81)."""
 
     def replace(self, **changes):

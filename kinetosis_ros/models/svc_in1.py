@@ -55,7 +55,8 @@ from kinetosis_ros.models.canals import adapted_canal_states, canal_rate, intern
 from kinetosis_ros.models.frames import HeadInputs, specific_force_head
 from kinetosis_ros.models.parameters import IN1Params
 from kinetosis_ros.models.severity import LagState, severity_score
-from kinetosis_ros.models.svc_nonlinear import _njit, _numba, _prange, _use_numba, check_dt
+from kinetosis_ros.models.jit import njit as _njit, numba as _numba, numba_wanted, prange as _prange
+from kinetosis_ros.models.svc_nonlinear import check_dt
 
 N_STATES = 21
 STATE_SLICES = {
@@ -383,7 +384,7 @@ class IN1SVC:
             raise InputError(f"unknown integrator {integrator!r}; choose from {sorted(INTEGRATORS)}")
         self.integrator = integrator
         self.max_step_s = float(DEFAULT_MAX_STEP_S[integrator] if max_step_s is None else max_step_s)
-        self.use_numba = _use_numba() if use_numba is None else bool(use_numba)
+        self.use_numba = numba_wanted() if use_numba is None else bool(use_numba)
 
     def initial_state(self, f_head, omega_head):
         """State adapted to the first sample of ``f_head``, ``omega_head`` (..., T>=1, 3)."""
