@@ -52,17 +52,12 @@ def stream_inputs():
 # ---------------------------------------------------------------------------------------------
 # Baseline: solve_ivp on rhs_numpy
 # ---------------------------------------------------------------------------------------------
-def solve_ivp_conflict(inputs, dt_s, params, x0, rtol=1e-6):
-    """Conflict (T, 3) at the samples from ``solve_ivp`` RK45 on :func:`rhs_numpy`.
-
-    Inputs are linear between samples (the same first-order hold as the RK4 kernel).
-    Returns ``(conflict, n_rhs_evaluations)``.
-    """
+def solve_ivp_states(u, dt_s, rhs_of_sample, x0, rtol=1e-6):
+    """States (T, n) at the samples from ``solve_ivp`` RK45 on ``rhs_of_sample(x, u_t)``, the
+    inputs u (T, m) linear between samples (the same first-order hold as the RK4 kernels).
+    Returns ``(states, n_rhs_evaluations)``."""
     from scipy.integrate import solve_ivp
 
-    from kinetosis_ros.models.svc_nonlinear import _stack_inputs, rhs_numpy
-
-    u = _stack_inputs(inputs)
     T = u.shape[0]
     t_eval = np.arange(T) * dt_s
     n_eval = [0]
@@ -71,15 +66,25 @@ def solve_ivp_conflict(inputs, dt_s, params, x0, rtol=1e-6):
         n_eval[0] += 1
         pos = t / dt_s
         k = min(int(pos), T - 2)
-        ui = u[k] + (u[k + 1] - u[k]) * (pos - k)
-        return rhs_numpy(x[None], ui[None, 0:3], ui[None, 3:6], ui[None, 6:9], params)[0]
+        return rhs_of_sample(x, u[k] + (u[k + 1] - u[k]) * (pos - k))
 
     sol = solve_ivp(rhs, (0.0, t_eval[-1]), np.asarray(x0, float).ravel(), method="RK45",
                     rtol=rtol, t_eval=t_eval)
     if sol.status != 0:
         raise RuntimeError(f"solve_ivp failed: {sol.message}")
-    y = sol.y.T
-    return y[:, 0:3] - y[:, 3:6], n_eval[0]
+    return sol.y.T, n_eval[0]
+
+
+def solve_ivp_conflict(inputs, dt_s, params, x0, rtol=1e-6):
+    """Conflict (T, 3) at the samples from ``solve_ivp`` RK45 on :func:`rhs_numpy`.
+    Returns ``(conflict, n_rhs_evaluations)``."""
+    from kinetosis_ros.models.svc_nonlinear import _stack_inputs, rhs_numpy
+
+    def rhs(x, ui):
+        return rhs_numpy(x[None], ui[None, 0:3], ui[None, 3:6], ui[None, 6:9], params)[0]
+
+    y, n_eval = solve_ivp_states(_stack_inputs(inputs), dt_s, rhs, x0, rtol)
+    return y[:, 0:3] - y[:, 3:6], n_eval
 
 
 def cold_compile_s():
@@ -106,6 +111,32 @@ def cold_compile_s():
 # ---------------------------------------------------------------------------------------------
 # Case 1
 # ---------------------------------------------------------------------------------------------
+def time_model_on_stream(model, inputs, label):
+    """Warm the kernel up (numba compile or cache load), then time ``model.simulate`` on the
+    whole stream (minimum of repeats); returns ``(warm_up_s, (best_s, all_s, result))``."""
+    if not model.use_numba:
+        log("warning: numba is off (KINETOSIS_NO_NUMBA or not installed): the numpy path is timed")
+    t0 = time.perf_counter()
+    model.simulate(inputs.take(slice(0, 100)), DT_S)
+    warm_up_s = time.perf_counter() - t0
+    log(f"{label}: warm-up (numba compile or cache load) {warm_up_s:.2f} s; timing 1 h stream")
+    return warm_up_s, time_min(lambda: model.simulate(inputs, DT_S), repeats=5, min_total_s=1.0)
+
+
+def solve_ivp_checks(ratio, realtime, score, conflict_diff, fallback_diff):
+    """The targets of a model-vs-solve_ivp case; ``score`` = (name, max diff, tolerance)."""
+    name, score_diff, tol = score
+    return [
+        Check("speed-up vs solve_ivp", ratio, ">= 100", ratio >= 100.0),
+        Check("real-time factor", realtime, ">= 10000", realtime >= 10_000.0),
+        Check(f"max |{name} ours - solve_ivp|", score_diff, f"< {tol:g}", score_diff < tol),
+        Check("max |conflict ours - solve_ivp| m/s^2", conflict_diff, f"< {CONFLICT_TOL_MPS2:g}",
+              conflict_diff < CONFLICT_TOL_MPS2),
+        Check("max |conflict numba - numpy fallback| m/s^2", fallback_diff, "< 1e-9",
+              fallback_diff < 1e-9),
+    ]
+
+
 def case_nonlinear(quick=False):
     from kinetosis_ros.models.severity import severity_score
     from kinetosis_ros.models.svc_nonlinear import NonlinearSVC
@@ -113,14 +144,7 @@ def case_nonlinear(quick=False):
     inputs = stream_inputs()
     T = inputs.n_samples
     model = NonlinearSVC()
-    if not model.use_numba:
-        log("warning: numba is off (KINETOSIS_NO_NUMBA or not installed): the numpy path is timed")
-    t0 = time.perf_counter()
-    model.simulate(inputs.take(slice(0, 100)), DT_S)  # compile / load from numba's cache
-    warm_up_s = time.perf_counter() - t0
-    log(f"nonlinear: warm-up (numba compile or cache load) {warm_up_s:.2f} s; timing 1 h stream")
-    ours_s, ours_all, ours = time_min(lambda: model.simulate(inputs, DT_S), repeats=5,
-                                      min_total_s=1.0)
+    warm_up_s, (ours_s, ours_all, ours) = time_model_on_stream(model, inputs, "nonlinear")
 
     # Baseline: solve_ivp on the same equations, from the same initial state.
     slice_s = 300.0 if quick else DURATION_S
@@ -144,15 +168,8 @@ def case_nonlinear(quick=False):
 
     ratio = baseline_s / ours_s
     realtime = DURATION_S / ours_s
-    checks = [
-        Check("speed-up vs solve_ivp", ratio, ">= 100", ratio >= 100.0),
-        Check("real-time factor", realtime, ">= 10000", realtime >= 10_000.0),
-        Check("max |FMSS ours - solve_ivp|", fmss_diff, f"< {FMSS_TOL:g}", fmss_diff < FMSS_TOL),
-        Check("max |conflict ours - solve_ivp| m/s^2", conflict_diff, f"< {CONFLICT_TOL_MPS2:g}",
-              conflict_diff < CONFLICT_TOL_MPS2),
-        Check("max |conflict numba - numpy fallback| m/s^2", fallback_diff, "< 1e-9",
-              fallback_diff < 1e-9),
-    ]
+    checks = solve_ivp_checks(ratio, realtime, ("FMSS", fmss_diff, FMSS_TOL), conflict_diff,
+                              fallback_diff)
     try:
         compile_s = cold_compile_s()
     except Exception as exc:  # reported, not a target
@@ -258,30 +275,15 @@ tolerance scaled from the 0-20 scale to IN1's P = 85 %."""
 
 
 def solve_ivp_in1_conflict(f_head, omega_head, dt_s, params, x0, rtol=1e-6):
-    """IN1 conflict (T, 3) at the samples from ``solve_ivp`` RK45 on :func:`svc_in1.rhs_numpy`,
-    inputs linear between samples (the kernel's hold).  Returns ``(conflict, n_rhs)``."""
-    from scipy.integrate import solve_ivp
-
+    """IN1 conflict (T, 3) at the samples from ``solve_ivp`` RK45 on :func:`svc_in1.rhs_numpy`.
+    Returns ``(conflict, n_rhs)``."""
     from kinetosis_ros.models.svc_in1 import STATE_SLICES, rhs_numpy
 
-    u = np.concatenate([f_head, omega_head], axis=-1)
-    T = u.shape[0]
-    t_eval = np.arange(T) * dt_s
-    n_eval = [0]
-
-    def rhs(t, x):
-        n_eval[0] += 1
-        pos = t / dt_s
-        k = min(int(pos), T - 2)
-        ui = u[k] + (u[k + 1] - u[k]) * (pos - k)
+    def rhs(x, ui):
         return rhs_numpy(x[None], ui[None, 0:3], ui[None, 3:6], params)[0]
 
-    sol = solve_ivp(rhs, (0.0, t_eval[-1]), np.asarray(x0, float).ravel(), method="RK45",
-                    rtol=rtol, t_eval=t_eval)
-    if sol.status != 0:
-        raise RuntimeError(f"solve_ivp failed: {sol.message}")
-    y = sol.y.T
-    return y[:, STATE_SLICES["v"]] - y[:, STATE_SLICES["v_hat"]], n_eval[0]
+    y, n_eval = solve_ivp_states(np.concatenate([f_head, omega_head], axis=-1), dt_s, rhs, x0, rtol)
+    return y[:, STATE_SLICES["v"]] - y[:, STATE_SLICES["v_hat"]], n_eval
 
 
 def case_in1(quick=False):
@@ -292,14 +294,7 @@ def case_in1(quick=False):
     inputs = stream_inputs()
     T = inputs.n_samples
     model = IN1SVC()
-    if not model.use_numba:
-        log("warning: numba is off (KINETOSIS_NO_NUMBA or not installed): the numpy path is timed")
-    t0 = time.perf_counter()
-    model.simulate(inputs.take(slice(0, 100)), DT_S)  # compile / load from numba's cache
-    warm_up_s = time.perf_counter() - t0
-    log(f"in1: warm-up {warm_up_s:.2f} s; timing 1 h stream")
-    ours_s, ours_all, ours = time_min(lambda: model.simulate(inputs, DT_S), repeats=5,
-                                      min_total_s=1.0)
+    warm_up_s, (ours_s, ours_all, ours) = time_model_on_stream(model, inputs, "in1")
 
     slice_s = 300.0 if quick else DURATION_S
     n = int(round(slice_s * RATE_HZ)) + 1
@@ -321,15 +316,8 @@ def case_in1(quick=False):
 
     ratio = baseline_s / ours_s
     realtime = DURATION_S / ours_s
-    checks = [
-        Check("speed-up vs solve_ivp", ratio, ">= 100", ratio >= 100.0),
-        Check("real-time factor", realtime, ">= 10000", realtime >= 10_000.0),
-        Check("max |MSI ours - solve_ivp| %", msi_diff, f"< {MSI_TOL_PCT:g}", msi_diff < MSI_TOL_PCT),
-        Check("max |conflict ours - solve_ivp| m/s^2", conflict_diff, f"< {CONFLICT_TOL_MPS2:g}",
-              conflict_diff < CONFLICT_TOL_MPS2),
-        Check("max |conflict numba - numpy fallback| m/s^2", fallback_diff, "< 1e-9",
-              fallback_diff < 1e-9),
-    ]
+    checks = solve_ivp_checks(ratio, realtime, ("MSI %", msi_diff, MSI_TOL_PCT), conflict_diff,
+                              fallback_diff)
     extra = {
         "samples": T, "duration_s": DURATION_S, "rate_hz": RATE_HZ, "realtime_factor": realtime,
         "ours_all_s": ours_all, "numba": model.use_numba, "warm_up_s": warm_up_s,
