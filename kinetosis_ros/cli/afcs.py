@@ -75,9 +75,9 @@ def register(subparsers):
     p.set_defaults(func=cmd_drb_sweep)
 
 
-def _add_unmodelled_args(p):
-    g = p.add_argument_group("robustness check: the same gains with dynamics the design model "
-                             "leaves out (quasi-static rotor, no actuator, no delay)")
+def _add_unmodelled_args(p, title="robustness check: the same gains with dynamics the design "
+                         "model leaves out (quasi-static rotor, no actuator, no delay)"):
+    g = p.add_argument_group(title)
     g.add_argument("--delay", type=float, default=None, metavar="S",
                    help="pure time delay on every control input, s (rotor, sensors, computation)")
     g.add_argument("--actuator-bandwidth", type=float, default=None, metavar="RAD_S",

@@ -11,7 +11,7 @@ import numpy as np
 
 from kinetosis_ros.cli.common import emit_json, progress
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.flight.acah import UnmodelledDynamics
+from kinetosis_ros.cli.afcs import _add_unmodelled_args, _unmodelled_from_args
 from kinetosis_ros.contract import AXES
 from kinetosis_ros.flight.study import DEFAULT_DT_S
 from kinetosis_ros.flight.turbulence import W20_KT
@@ -35,13 +35,8 @@ def register(subparsers):
                     "COBYLA on a covariance surrogate; answer confirmed by the nonlinear study "
                     "against the presets.",
         epilog=EXAMPLE, formatter_class=_Formatter)
-    g = p.add_argument_group("vehicle dynamics the design model leaves out")
-    g.add_argument("--delay", type=float, default=None, metavar="S",
-                   help="pure time delay on every control input, s (default: none)")
-    g.add_argument("--actuator-bandwidth", type=float, default=None, metavar="RAD_S",
-                   help="second-order actuator natural frequency, rad/s (default: none)")
-    g.add_argument("--actuator-damping", type=float, default=0.7, metavar="ZETA",
-                   help="actuator damping ratio (default 0.7)")
+    _add_unmodelled_args(p, "vehicle dynamics the design model leaves out, in every loop of "
+                            "the synthesis (default: none)")
     g = p.add_argument_group("constraints")
     g.add_argument("--pm-min", type=float, default=core.SynthesisProblem.pm_min_deg, metavar="DEG",
                    help="minimum phase margin of every loop, deg (default 45)")
@@ -88,12 +83,7 @@ def problem_from_args(args):
         raise InputError(f"--delay must be a non-negative number of seconds, got {args.delay}")
     if not (math.isfinite(args.pm_min) and 0.0 <= args.pm_min < 90.0):
         raise InputError(f"--pm-min must be in [0, 90) deg, got {args.pm_min}")
-    unmodelled = None
-    if args.delay is not None or args.actuator_bandwidth is not None:
-        unmodelled = UnmodelledDynamics(
-            actuator_bandwidth_rad_s=(math.inf if args.actuator_bandwidth is None
-                                      else args.actuator_bandwidth),
-            actuator_damping=args.actuator_damping, delay_s=args.delay or 0.0)
+    unmodelled = _unmodelled_from_args(args)
     free = tuple(a.strip() for a in args.free.split(",") if a.strip())
     return SynthesisProblem(
         unmodelled=unmodelled, turbulence=args.turbulence, seeds=args.seeds,
