@@ -1,7 +1,10 @@
 """Entry point of the ``kinetosis`` command.
 
-Exit codes: 0 ok, 1 a check failed, 2 bad input (message on stderr).
+Exit codes: 0 ok, 1 a check failed or a partial result (labelled in every output), 2 bad input
+(message on stderr), 3 internal error (a bug: one clear line instead of a traceback; set
+``KINETOSIS_TRACEBACK=1`` for the traceback), 130 interrupted.
 """
+import os
 import argparse
 import importlib
 import pkgutil
@@ -10,6 +13,9 @@ import sys
 import kinetosis_ros
 from kinetosis_ros import cli as cli_package
 from kinetosis_ros.errors import InputError
+
+
+INTERNAL_ERROR = 3
 
 
 def build_parser(command=None):
@@ -61,6 +67,18 @@ def main(argv=None):
         # The reader (e.g. `| head`) went away: not an error of ours.
         sys.stderr.close()
         return 0
+    except OSError as exc:
+        # The OS refused a file operation the subcommand did not anticipate (disk full, ...).
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"kinetosis {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - last resort: known classes are handled at source
+        if os.environ.get("KINETOSIS_TRACEBACK"):
+            raise
+        print(f"kinetosis {args.command}: internal error: {type(exc).__name__}: {exc} "
+              "(a bug: please report it with the command line; KINETOSIS_TRACEBACK=1 shows "
+              "the traceback)", file=sys.stderr)
+        return INTERNAL_ERROR
 
 
 if __name__ == "__main__":

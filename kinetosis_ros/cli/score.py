@@ -1,7 +1,11 @@
 """``kinetosis score``: offline FMSS, conflict, MSDV_z/VI and data quality of recorded flight data.
 
-Exit codes: 0 scored; 1 scored, but the bag was truncated (only the readable part was scored)
-or, with ``--recursive``, some bags failed; 2 bad input (nothing written).
+Exit codes (docs/faults.md): 0 scored completely; 1 partial result -- the bag was truncated or
+damaged (only the readable part was scored), labelled partial by ``recorder --repair``, or a
+model had to restart after a non-finite output -- labelled so in every output (JSON
+``"partial"``, CSV column ``partial``, Parquet metadata ``kinetosis.partial``, result-bag
+``custom_data``), or, with ``--recursive``, some bags failed or were partial; 2 bad input
+(nothing written); 3 internal error (a bug: nothing written, the message says what failed).
 """
 from __future__ import annotations
 
@@ -107,7 +111,7 @@ def run_single(args, options):
         tmp_plot = stack.enter_context(atomic_output(args.plot)) if args.plot else None
         result = score_bag(args.path, options, sinks)
         for sink in sinks:
-            sink.close()
+            sink.close(result.summary["partial_reasons"])
         if tmp_plot is not None:
             plot_result(result, tmp_plot)
     summary = result.summary
@@ -125,9 +129,12 @@ def run_single(args, options):
         print(f"kinetosis score: note: {note}", file=sys.stderr)
     if summary["quality"].get("warning"):
         print(f"kinetosis score: warning: {summary['quality']['warning']}", file=sys.stderr)
-    if summary["quality"]["truncated"]:
-        print(f"kinetosis score: {args.path}: bag is truncated: scored only the readable "
-              f"{summary['samples']} samples (exit 1)", file=sys.stderr)
+    if summary["partial"]:
+        what = ("bag is truncated: scored only the readable " if summary["quality"]["truncated"]
+                else "partial result: scored ")
+        print(f"kinetosis score: {args.path}: {what}{summary['samples']} samples (exit 1, "
+              f"labelled partial in every output): " + "; ".join(summary["partial_reasons"]),
+              file=sys.stderr)
         return 1
     return 0
 
@@ -158,7 +165,8 @@ def print_summary(s):
         f"MSDV_z {s['msdv_z']:.3f} m/s^1.5  VI {s['vi_pct']:.2f} %\n"
         f"quality: gaps {q['gaps']} (longest {q['longest_gap_s']:.3f} s), dropped samples "
         f"{q['dropped_samples']}, NaN/Inf dropped {q['nonfinite_samples']}, "
-        f"truncated {q['truncated']}"))
+        f"truncated {q['truncated']}"
+        + (f"\nPARTIAL RESULT: {'; '.join(s['partial_reasons'])}" if s.get("partial") else "")))
     if "seats" in s:
         from kinetosis_ros.cli.cabin import seat_table
 
@@ -217,24 +225,34 @@ def run_recursive(args, options):
 
     if args.out or args.plot:
         raise InputError("--out and --plot score one bag; they do not combine with --recursive")
-    bags = find_bags(args.path)
-    if not bags:
+    unreadable = []
+    bags = find_bags(args.path, unreadable)
+    if not bags and not unreadable:
         raise InputError(f"{args.path}: no bags found (rosbag2 directories, .mcap or .bag files)")
     rows = score_many(bags, options, jobs=args.jobs, scheduler=args.scheduler,
-                      scheduler_timeout_s=args.scheduler_timeout)
+                      scheduler_timeout_s=args.scheduler_timeout) if bags else []
+    rows += [{"bag": str(path), "error": reason} for path, reason in unreadable]
     if args.json:
         from kinetosis_ros.cli.common import emit_json
 
         emit_json({"bags": rows, "scored": sum("error" not in r for r in rows),
-                   "failed": sum("error" in r for r in rows)})
+                   "failed": sum("error" in r for r in rows),
+                   "partial": sum(bool(r.get("partial")) for r in rows)})
     else:
         print_table(rows, options.models)
     failed = [r for r in rows if "error" in r]
     for r in failed:
-        print(f"kinetosis score: {r['bag']}: {r['error']}", file=sys.stderr)
+        print(f"kinetosis score: {r['bag']}: not scored: {r['error']}", file=sys.stderr)
+    for r in rows:
+        if r.get("partial"):
+            print(f"kinetosis score: {r['bag']}: partial result: "
+                  + "; ".join(r["partial_reasons"]), file=sys.stderr)
+    print(f"kinetosis score: {len(rows) - len(failed)} of {len(rows)} bags scored"
+          f" ({sum(bool(r.get('partial')) for r in rows)} partial), {len(failed)} not scored",
+          file=sys.stderr)
     if len(failed) == len(rows):
         return 2
-    return 1 if failed or any(r["quality"]["truncated"] for r in rows if "error" not in r) else 0
+    return 1 if failed or any(r.get("partial") for r in rows) else 0
 
 
 def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0):
@@ -291,5 +309,6 @@ def print_table(rows, models):
         table.add_row(escape(r["bag"]), escape(r["topic"]), f"{r['duration_s']:.1f}",
                       *[f"{_score_of(r, m)[0]:.3f}" for m in models], f"{r['msdv_z']:.3f}",
                       f"{r['vi_pct']:.2f}", f"{q['rate_hz']:.2f}", str(q["gaps"]),
-                      str(q["dropped_samples"]), "truncated" if q["truncated"] else "ok")
+                      str(q["dropped_samples"]),
+                      "truncated" if q["truncated"] else "partial" if r.get("partial") else "ok")
     Console(file=sys.stdout, soft_wrap=True, width=200).print(table)

@@ -1,11 +1,14 @@
 """Reading bags (rosbag2 MCAP/SQLite3 directories, bare ``.mcap`` files, ROS 1 ``.bag``) and
 writing result bags atomically.
 
-Reading goes through ``rosbags.highlevel.AnyReader`` whenever it can open the bag. An MCAP file
-that it cannot open -- truncated by a crash, or a rosbag2 directory whose ``metadata.yaml`` is
-missing because the recorder was killed -- is streamed record by record with the ``mcap``
-package instead: every complete chunk is read, the reader notes that the file is truncated, and
-the caller decides (``kinetosis score`` scores what is readable and says so).
+MCAP messages are always read by the one robust record-by-record reader,
+:mod:`kinetosis_ros.io.mcap_records`: it stops at the first undecodable record or chunk (a file
+cut short by a crash or a copy, flipped bytes) and says how far it got; the bag is then
+*partial* (:attr:`BagReader.partial_reasons`) and every caller labels its results so
+(``kinetosis score`` exits 1).  ``rosbags.highlevel.AnyReader`` supplies the topics and
+counts from the MCAP summary when it can open the bag (the counts cross-check that no chunk
+went missing silently), and reads SQLite3 and ROS 1 bags; a rosbag2 directory without
+``metadata.yaml`` (killed recorder) is streamed without it.
 
 Messages are always streamed in chunks of raw (serialised) bytes; a whole bag is never loaded.
 """
@@ -32,6 +35,12 @@ class TopicInfo:
     count: int | None  # None when unknown (streamed MCAP before the first pass)
 
 
+PARTIAL_KEY = "kinetosis.partial"
+"""rosbag2 ``custom_data`` key (metadata.yaml, and the MCAP copy of it) that labels a bag as a
+partial recording; its value is the reason.  ``recorder --repair`` writes it, every reader here
+honours it, so a repaired truncated bag still scores as partial."""
+
+
 @dataclass
 class BagReader:
     """A readable bag. Use :func:`open_bag` (a context manager) to make one.
@@ -41,19 +50,52 @@ class BagReader:
     path : Path the user gave
     topics : dict topic -> TopicInfo
     is_cdr : True for ROS 2 (CDR) payloads, False for ROS 1 serialisation
-    truncated : True when only the complete part of a damaged MCAP could be read
     notes : human-readable remarks about how the bag was read (go into the quality report)
     """
 
     path: Path
     topics: dict
     is_cdr: bool
-    truncated: bool = False
     notes: list = field(default_factory=list)
     _backend: object = None
+    _labels: list = field(default_factory=list)
+    malformed: int = 0
+    first_malformed: tuple | None = None
+    stream_frames: dict = field(default_factory=dict)  # topic -> frame_id of its first message
+
+    @property
+    def partial_reasons(self):
+        """Why only part of the recording was read (damage found so far, or a label written
+        by ``recorder --repair``); empty for a complete bag."""
+        backend = self._backend
+        malformed = []
+        if self.malformed:
+            t_ns, reason = self.first_malformed
+            malformed = [f"{self.malformed} undecodable message(s) dropped (damaged payload; "
+                         f"first at log time {t_ns / 1e9:.6f} s: {reason})"]
+        return list(dict.fromkeys([*self._labels, *backend.labels, *backend.damage,
+                                   *malformed]))
+
+    @property
+    def reading_notes(self):
+        """Remarks of the open and of the last pass over the messages (no summary, ...)."""
+        return [*self.notes, *getattr(self._backend, "notes", [])]
+
+    def note_malformed(self, log_time_ns, reason):
+        """Count a message whose payload cannot be decoded (it is dropped by the caller)."""
+        self.malformed += 1
+        if self.first_malformed is None:
+            self.first_malformed = (log_time_ns, reason)
+
+    @property
+    def truncated(self):
+        return bool(self.partial_reasons)
 
     def raw_messages(self, topics):
-        """Iterate ``(topic, log_time_ns, raw_bytes)`` of the given topics in file order."""
+        """Iterate ``(topic, log_time_ns, raw_bytes)`` of the given topics in file order.
+
+        Stops at the first record that cannot be decoded; :attr:`partial_reasons` says so.
+        """
         missing = [t for t in topics if t not in self.topics]
         if missing:
             raise InputError(f"{self.path}: no topic(s) {', '.join(missing)} "
@@ -76,13 +118,21 @@ class BagReader:
 
 
 class _AnyReaderBackend:
+    """rosbags for SQLite3 and ROS 1 bags; an error while iterating ends the stream as damage."""
+
     def __init__(self, reader):
         self.reader = reader
+        self.damage = []
+        self.labels = []
 
     def raw_messages(self, topics):
         connections = [c for c in self.reader.connections if c.topic in topics]
-        for connection, t_ns, raw in self.reader.messages(connections=connections):
-            yield connection.topic, int(t_ns), raw
+        try:
+            for connection, t_ns, raw in self.reader.messages(connections=connections):
+                yield connection.topic, int(t_ns), raw
+        except Exception as exc:  # noqa: BLE001 - rosbags raises many types for damaged files
+            self.damage.append(f"damaged bag: reading stopped at an undecodable record "
+                               f"({type(exc).__name__}: {exc})")
 
     def deserialize(self, raw, msgtype):
         try:
@@ -91,105 +141,124 @@ class _AnyReaderBackend:
             raise InputError(f"cannot deserialise a {msgtype} message: {exc}") from None
 
 
-@dataclass
-class McapRecords:
-    """The complete records of MCAP files read as a stream, up to the first damaged one.
+class _McapBackend:
+    """Every MCAP file is read by :mod:`kinetosis_ros.io.mcap_records`: record by record,
+    stopping at the first damage.  ``summary_counts`` (from the MCAP summary, when it could be
+    read) cross-checks that nothing went missing silently."""
 
-    Works without the summary section (a killed writer never wrote it) and stops cleanly at a
-    truncated or corrupt record, noting it: the reader's fallback and the recorder's repair
-    both read damaged files this way.
+    def __init__(self, files, typestore, summary_counts=None, deserializer=None):
+        from kinetosis_ros.io.mcap_records import Scan
 
-    Attributes
-    ----------
-    schemas : dict id -> ``mcap.records.Schema``
-    channels : dict id -> ``mcap.records.Channel``
-    truncated : True once a damaged record ended the stream
-    error : what was wrong with it (``Type: message``)
-    """
-
-    schemas: dict = field(default_factory=dict)
-    channels: dict = field(default_factory=dict)
-    truncated: bool = False
-    error: str | None = None
-
-    def messages(self, path):
-        """Yield ``(channel_id, log_time_ns, data)`` of the file's messages in file order,
-        collecting its schemas and channels on the way."""
-        from mcap.exceptions import McapError
-        from mcap.records import Channel, Message, Schema
-        from mcap.stream_reader import StreamReader
-
-        with open(path, "rb") as stream:
-            try:
-                for record in StreamReader(stream, skip_magic=False, emit_chunks=False).records:
-                    if isinstance(record, Schema):
-                        self.schemas[record.id] = record
-                    elif isinstance(record, Channel):
-                        self.channels[record.id] = record
-                    elif isinstance(record, Message):
-                        yield record.channel_id, int(record.log_time), record.data
-            except (McapError, EOFError, ValueError, OSError) as exc:
-                self.truncated = True
-                self.error = f"{type(exc).__name__}: {exc}".rstrip(": ")
-
-    def topics_and_types(self):
-        """channel id -> (topic, message type name; ``?`` without a schema)."""
-        return {cid: (c.topic, self.schemas[c.schema_id].name if c.schema_id in self.schemas
-                      else "?") for cid, c in self.channels.items()}
-
-
-def scan_mcap(path):
-    """Every complete record of one (possibly damaged) MCAP file: ``(McapRecords, messages)``
-    with messages a list of ``(channel_id, log_time_ns, data)``."""
-    records = McapRecords()
-    return records, list(records.messages(path))
-
-
-class _McapStreamBackend:
-    """Sequential MCAP reading that survives a missing summary or a truncated tail."""
-
-    def __init__(self, files, typestore):
-        self.files = files
+        self.scans = [Scan(f) for f in files]
         self.typestore = typestore
-        self.truncated = False
-        self.channels = {}  # channel id -> (topic, msgtype)
+        self.summary_counts = summary_counts
+        self._deserializer = deserializer
+        self.damage = []
+        self.labels = []
+        self.notes = []
 
-    def scan(self):
+    def scan_topics(self):
+        """One pass over the files: topics, types and counts (when there is no summary)."""
         counts = {}
-        for topic, _, _ in self._records(None):
+        for topic, _, _ in self._messages(None):
             counts[topic] = counts.get(topic, 0) + 1
-        by_topic = {}
-        for topic, msgtype in self.channels.values():
-            by_topic[topic] = TopicInfo(topic, msgtype, counts.get(topic, 0))
-        return by_topic
+        return {c.topic: TopicInfo(c.topic, scan.msgtype(c) or "?", counts.get(c.topic, 0))
+                for scan in self.scans for c in scan.channels.values()}
 
-    def _records(self, topics):
-        records = McapRecords()
-        for path in self.files:
-            for channel_id, log_time, data in records.messages(path):
-                channel = records.channels.get(channel_id)
-                topic = "?" if channel is None else channel.topic
-                if topics is None or topic in topics:
-                    yield topic, log_time, data
-            self.channels = records.topics_and_types()
-            if records.truncated:
-                self.truncated, self.error = True, records.error
-                return  # everything after a damaged record is unreadable
+    def _messages(self, topics):
+        self.damage, self.notes = [], []
+        read = {}
+        for scan in self.scans:
+            for channel, t_ns, data in scan.messages(topics):
+                read[channel.topic] = read.get(channel.topic, 0) + 1
+                yield channel.topic, int(t_ns), data
+            self.labels.extend(_labels_in_mcap_metadata(scan.report.metadata))
+            if scan.report.unterminated and not scan.report.damaged:
+                self.notes.append(f"MCAP file without summary: {scan.report.describe()}")
+            if scan.report.damaged:
+                self.damage.append(f"MCAP file is truncated or damaged: {scan.report.describe()}")
+                return  # later files of a split bag would leave a hole: stop here
+        self._cross_check(topics, read)
+
+    def _cross_check(self, topics, read):
+        if not self.summary_counts:
+            return
+        for topic in topics or self.summary_counts:
+            expected, got = self.summary_counts.get(topic, 0), read.get(topic, 0)
+            if got < expected:
+                self.damage.append(f"damaged bag: the summary lists {expected} messages on "
+                                   f"{topic}, the data section holds only {got} readable ones")
 
     def raw_messages(self, topics):
-        yield from self._records(set(topics))
+        yield from self._messages(set(topics))
 
     def deserialize(self, raw, msgtype):
         try:
+            if self._deserializer is not None:
+                return self._deserializer(raw, msgtype)
             return self.typestore.deserialize_cdr(raw, msgtype)
         except Exception as exc:
             raise InputError(f"cannot deserialise a {msgtype} message: {exc}") from None
 
 
+def _labels_in_mcap_metadata(metadata):
+    """The partial-recording label inside an MCAP's embedded rosbag2 metadata, if any."""
+    text = metadata.get("rosbag2", {}).get("serialized_metadata")
+    if not text:
+        return []
+    return _labels_in_metadata_yaml(text)
+
+
+def _labels_in_metadata_yaml(text):
+    import yaml
+
+    try:
+        doc = yaml.safe_load(text) or {}
+    except yaml.YAMLError:
+        return []
+    info = doc.get("rosbag2_bagfile_information", doc) if isinstance(doc, dict) else {}
+    custom = (info.get("custom_data") if isinstance(info, dict) else None) or {}
+    reason = custom.get(PARTIAL_KEY) if isinstance(custom, dict) else None
+    return [f"partial recording (labelled by recorder --repair): {reason}"] if reason else []
+
+
+def _natural_key(path):
+    import re
+
+    return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.name)]
+
+
 def _mcap_files(path: Path):
     if path.is_file():
         return [path]
-    return sorted(path.glob("*.mcap"))
+    return sorted(path.glob("*.mcap"), key=_natural_key)
+
+
+def _check_readable(path: Path):
+    """InputError naming the path when the OS refuses to read it (permission denied)."""
+    targets = [path] + (sorted(path.iterdir()) if path.is_dir() and os.access(path, os.X_OK)
+                        else [])
+    for target in targets:
+        if not os.access(target, os.R_OK | (os.X_OK if target.is_dir() else 0)):
+            raise InputError(f"{target}: permission denied (cannot read the bag)")
+
+
+def _check_format(path: Path):
+    """Bad input early and clearly: a file named .mcap that is not MCAP says what it is."""
+    from kinetosis_ros.io.mcap_records import check_magic, describe_content
+
+    if not path.is_file():
+        return
+    with open(path, "rb") as f:
+        head = f.read(16)
+    if not head:
+        raise InputError(f"{path}: cannot read bag: empty file (0 bytes)")
+    if path.suffix == ".bag":
+        if not head.startswith(b"#ROSBAG"):
+            raise InputError(f"{path}: cannot read bag: not a ROS 1 bag "
+                             f"({describe_content(head)})")
+    elif path.suffix == ".mcap" or head.startswith(b"\x89MCAP"):
+        check_magic(path, head)
 
 
 @contextmanager
@@ -201,52 +270,85 @@ def open_bag(path, typestore=None):
     path : rosbag2 directory, ``.mcap`` file, ROS 1 ``.bag`` file (or a ``.db3`` inside a
         rosbag2 directory).
     typestore : rosbags typestore for bags without embedded definitions (default ROS 2 Jazzy).
-    """
-    from rosbags.highlevel import AnyReader
 
+    A damaged MCAP is read up to its first undecodable record; the reader's
+    :attr:`BagReader.partial_reasons` then say where and why (the callers label their results).
+    """
     path = Path(path)
     typestore = typestore or default_typestore()
     if not path.exists():
         raise InputError(f"{path}: no such bag (file or directory)")
+    _check_readable(path)
+    _check_format(path)
     open_path = path.parent if path.suffix == ".db3" else path
-    if open_path.is_dir() and not (open_path / "metadata.yaml").exists():
-        if not _mcap_files(open_path):
-            raise InputError(f"{path}: not a bag (directory without metadata.yaml or .mcap files)")
-        reader = None  # killed recorder: only the MCAP stream is there
-        first_error = "no metadata.yaml"
+    has_metadata = (open_path / "metadata.yaml").exists() if open_path.is_dir() else False
+    if open_path.is_dir() and not has_metadata and not _mcap_files(open_path):
+        raise InputError(f"{path}: not a bag (directory without metadata.yaml or .mcap files)")
+    labels = []
+    if has_metadata:
+        labels = _labels_in_metadata_yaml((open_path / "metadata.yaml").read_text(
+            encoding="utf-8", errors="replace"))
+    mcaps = _mcap_files(open_path) if open_path.suffix != ".bag" else []
+    reader, first_error = None, None
+    if open_path.is_dir() and not has_metadata:
+        first_error = "no metadata.yaml"   # killed recorder: only the MCAP stream is there
     else:
-        reader = AnyReader([open_path], default_typestore=typestore)
-        first_error = None
-    if reader is not None:
-        try:
-            reader.open()
-        except Exception as exc:  # noqa: BLE001 - any failure -> try the MCAP stream, else report
-            first_error = f"{type(exc).__name__}: {exc}"
-            reader = None
-    if reader is not None:
-        try:
-            topics = {}
-            for c in reader.connections:
-                info = topics.setdefault(c.topic, TopicInfo(c.topic, c.msgtype, 0))
-                info.count += int(getattr(c, "msgcount", 0) or 0)
-            yield BagReader(path, topics, bool(reader.is2), _backend=_AnyReaderBackend(reader))
-        finally:
+        reader, first_error = _open_any_reader(open_path, typestore)
+    try:
+        yield _bag_reader(path, reader, mcaps, typestore, first_error, labels)
+    finally:
+        if reader is not None:
             reader.close()
-        return
 
-    files = _mcap_files(open_path) if open_path.suffix not in (".bag",) else []
-    if not files:
+
+def _open_any_reader(path, typestore):
+    from rosbags.highlevel import AnyReader
+
+    reader = AnyReader([path], default_typestore=typestore)
+    try:
+        reader.open()
+    except Exception as exc:  # noqa: BLE001 - any failure -> read the MCAP stream, else report
+        return None, f"{type(exc).__name__}: {exc}"
+    return reader, None
+
+
+def _bag_reader(path, reader, mcaps, typestore, first_error, labels):
+    if reader is not None:
+        topics = {}
+        for c in reader.connections:
+            info = topics.setdefault(c.topic, TopicInfo(c.topic, c.msgtype, 0))
+            info.count += int(getattr(c, "msgcount", 0) or 0)
+        if not mcaps:   # SQLite3 or ROS 1
+            return BagReader(path, topics, bool(reader.is2), _backend=_AnyReaderBackend(reader),
+                             _labels=labels)
+        counts = {t: i.count for t, i in topics.items()}
+        backend = _McapBackend(mcaps, typestore, counts, reader.deserialize)
+        return BagReader(path, topics, bool(reader.is2), _backend=backend, _labels=labels)
+    if not mcaps:
         raise InputError(f"{path}: cannot read bag ({first_error})")
-    backend = _McapStreamBackend(files, typestore)
-    topics = backend.scan()
+    backend = _McapBackend(mcaps, typestore)
+    topics = backend.scan_topics()
     if not topics:
-        raise InputError(f"{path}: cannot read bag ({first_error}; "
-                         f"{getattr(backend, 'error', 'no readable MCAP records')})")
+        reason = "; ".join(backend.damage) or "no channel records"
+        raise InputError(f"{path}: cannot read bag: nothing readable ({reason}; {first_error})")
     notes = [f"read by streaming the MCAP records ({first_error})"]
-    if backend.truncated:
-        notes.append(f"MCAP file is truncated or damaged ({backend.error}): only the "
-                     f"{sum(t.count for t in topics.values())} messages before the damage were read")
-    yield BagReader(path, topics, True, truncated=backend.truncated, notes=notes, _backend=backend)
+    return BagReader(path, topics, True, notes=notes, _backend=backend, _labels=labels)
+
+
+def scan_mcap(path):
+    """Every complete record of one (possibly damaged, possibly still growing) MCAP file, by the
+    one robust reader: ``(Scan, messages)`` with messages a list of ``(channel_id,
+    log_time_ns, data)``; ``Scan.schemas``, ``.channels`` and ``.report`` say what was read
+    and where it stopped.  A file not yet past its magic (a writer just created it) has no
+    records; one that is not MCAP is an InputError."""
+    from kinetosis_ros.io.mcap_records import MAGIC, Scan
+
+    with open(path, "rb") as f:
+        head = f.read(len(MAGIC))
+    if len(head) < len(MAGIC) and MAGIC.startswith(head):
+        return None, []
+    scan = Scan(path)
+    return scan, [(channel.id, t_ns, data) for channel, t_ns, data in scan.messages()]
 
 
 def playback_schedule(bag, topics, rate=1.0, start_offset_s=0.0):
@@ -271,16 +373,24 @@ def playback_schedule(bag, topics, rate=1.0, start_offset_s=0.0):
         yield rel / NS_PER_S / rate, topic, msgtype, data, log_ns
 
 
-def find_bags(directory):
+def find_bags(directory, unreadable=None):
     """All bags under ``directory`` (recursively): rosbag2 dirs, ``.mcap`` and ``.bag`` files.
 
     A rosbag2 directory counts once (its ``.mcap``/``.db3`` files are not listed separately).
+    Subdirectories that cannot be listed are appended to ``unreadable`` as ``(path, reason)``
+    (a fleet lists them instead of skipping them silently).
     """
     directory = Path(directory)
     if not directory.is_dir():
         raise InputError(f"{directory}: not a directory")
     bags = []
-    for root, dirs, files in os.walk(directory):
+
+    def on_error(exc):
+        if unreadable is not None:
+            unreadable.append((exc.filename, f"cannot list the directory: "
+                                             f"{exc.strerror or exc}"))
+
+    for root, dirs, files in os.walk(directory, onerror=on_error):
         root_path = Path(root)
         if "metadata.yaml" in files or (root_path != directory and
                                         any(f.endswith(".mcap") for f in files) and
@@ -314,13 +424,23 @@ def atomic_output(final_path):
     parent = final_path.parent if str(final_path.parent) else Path(".")
     if not parent.is_dir():
         raise InputError(f"{final_path}: directory {parent} does not exist")
-    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{final_path.name}.", suffix=".tmp", dir=parent))
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{final_path}: cannot write: directory {parent} is not writable "
+                         "(permission denied)")
+    try:
+        tmp_dir = Path(tempfile.mkdtemp(prefix=f".{final_path.name}.", suffix=".tmp", dir=parent))
+    except OSError as exc:
+        raise InputError(f"{final_path}: cannot write in {parent}: {exc.strerror or exc}") from None
     tmp_path = tmp_dir / final_path.name
     try:
         yield tmp_path
         if not tmp_path.exists():
             raise RuntimeError(f"nothing was written to {tmp_path}")
-        os.replace(tmp_path, final_path)
+        try:
+            os.replace(tmp_path, final_path)
+        except OSError as exc:
+            raise InputError(f"{final_path}: cannot move the result into place: "
+                             f"{exc.strerror or exc}") from None
     finally:
         shutil.rmtree(tmp_dir, ignore_errors=True)
 
@@ -341,6 +461,10 @@ class ResultBagWriter:
 
     def __exit__(self, *exc):
         self._writer.close()
+
+    def set_partial(self, reason):
+        """Label the bag a partial result (``custom_data``, see :data:`PARTIAL_KEY`)."""
+        self._writer.set_custom_data(PARTIAL_KEY, reason)
 
     def write(self, topic, msg, t_ns):
         msgtype = msg.__msgtype__

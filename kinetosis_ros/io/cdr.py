@@ -38,6 +38,16 @@ def cdr_header_stamp_ns(data):
     return sec * 1_000_000_000 + nsec
 
 
+def cdr_header_frame_id(data):
+    """``header.frame_id`` of a CDR-serialised message with a std_msgs/Header first (after the
+    stamp: ``uint32`` length including the NUL, then the bytes); None when too short."""
+    if len(data) < 16:
+        return None
+    order = "little" if data[1] & 1 else "big"
+    n = int.from_bytes(data[12:16], order, signed=False)
+    return bytes(data[16:16 + max(n - 1, 0)]).decode("utf-8", "replace")
+
+
 # One message at a time, for the live estimator's raw subscription and raw publishers: a
 # struct call instead of rclpy's message objects (which cost more than the models, ~20 us each).
 _CDR_ENCAPSULATION = {b"\x00\x01": "<", b"\x00\x00": ">"}   # CDR_LE, CDR_BE (plain CDR)

@@ -9,6 +9,11 @@ finding                    what happens
 =========================  ===================================================================
 NaN / Inf in a used field  InputError (exit 2), unless ``drop_invalid``: the sample is dropped,
                            counted, and the hole interpolated like any other gap
+value beyond the IMU       the same (counted as ``out_of_range_samples``): limits and sources
+full-scale range           in :class:`kinetosis_ros.models.validity.SensorRange`
+non-unit quaternion        the same (``bad_orientation_samples``; | |q|^2 - 1 | > 2e-3)
+other ``frame_id`` than    the same (``wrong_frame_samples``): an IMU stream is in one frame
+the stream's first         (REP-145 base_link); there is no transform to mix another in
 repeated stamp (dt = 0)    InputError: two samples claim the same instant (duplicated
                            messages or a stuck clock); the model cannot use either
 stamp going backwards      InputError: non-monotonic time (clock reset, merged bags)
@@ -67,7 +72,8 @@ class StreamQuality:
         self.samples = 0
         self.first_ns = None
         self.last_ns = None
-        self.dropped_invalid = 0
+        self.dropped_invalid = 0          # non-finite samples dropped
+        self.dropped_by_status = {}       # validity status name -> samples dropped
         self.gaps = 0
         self.dropped_samples = 0
         self.longest_gap_s = 0.0
@@ -77,13 +83,16 @@ class StreamQuality:
     def _t(self, t_ns):
         return (int(t_ns) - int(self.first_ns)) / NS_PER_S
 
-    def check(self, t_ns, finite):
+    def check(self, t_ns, finite, status=None):
         """Check a chunk; return the boolean mask of samples to keep.
 
         Parameters
         ----------
         t_ns : (N,) int64 stamps
-        finite : (N,) bool, False where a used field is NaN or infinite
+        finite : (N,) bool, False where a sample may not be used (NaN/Inf, out of range,
+            bad orientation)
+        status : (N,) uint8 validity codes (:mod:`kinetosis_ros.models.validity`) naming why;
+            None: every unusable sample counts as non-finite
         """
         t_ns = np.asarray(t_ns, dtype=np.int64)
         if t_ns.size == 0:
@@ -93,13 +102,7 @@ class StreamQuality:
         keep = np.asarray(finite, dtype=bool).copy()
         n_bad = int((~keep).sum())
         if n_bad:
-            i = int(np.flatnonzero(~keep)[0])
-            if not self.policy.drop_invalid:
-                raise InputError(
-                    f"{self.what}: {n_bad} sample(s) in this chunk contain NaN or Inf (first at "
-                    f"t = {self._t(t_ns[i]):.3f} s, sample #{self.samples + i}); pass "
-                    "--drop-invalid to drop them (they then count as dropped samples)")
-            self.dropped_invalid += n_bad
+            self._invalid(t_ns, keep, status)
         t_kept = t_ns[keep]
         base = self.samples
         self.samples += int(t_ns.size)
@@ -118,6 +121,27 @@ class StreamQuality:
             self.chunk_medians_ns.append(int(np.median(d)))
         self.last_ns = int(t_kept[-1])
         return keep
+
+    def _invalid(self, t_ns, keep, status):
+        from kinetosis_ros.models.validity import NON_FINITE, SENSOR_RANGE, STATUS_NAMES
+
+        bad = np.flatnonzero(~keep)
+        codes = np.full(bad.size, NON_FINITE, np.uint8) if status is None else \
+            np.where(np.asarray(status)[bad] == 0, NON_FINITE, np.asarray(status)[bad])
+        if not self.policy.drop_invalid:
+            first = int(codes[0])
+            i = int(bad[0])
+            what = "contain NaN or Inf" if first == NON_FINITE else \
+                f"are invalid: {SENSOR_RANGE.describe(first)}"
+            raise InputError(
+                f"{self.what}: {int((codes == first).sum())} sample(s) in this chunk {what} "
+                f"(first at t = {self._t(t_ns[i]):.3f} s, sample #{self.samples + i}); pass "
+                "--drop-invalid to drop them (they then count as dropped samples)")
+        for code in np.unique(codes):
+            name = STATUS_NAMES[int(code)]
+            self.dropped_by_status[name] = self.dropped_by_status.get(name, 0) + int(
+                (codes == code).sum())
+        self.dropped_invalid = self.dropped_by_status.get("non_finite", 0)
 
     def _check_order(self, d, t_after, base):
         repeated = np.flatnonzero(d == 0)
@@ -168,6 +192,9 @@ class StreamQuality:
             # Missing samples estimated from the gaps (NaN samples dropped leave gaps too).
             "dropped_samples": self.dropped_samples,
             "nonfinite_samples": self.dropped_invalid,
+            "out_of_range_samples": self.dropped_by_status.get("out_of_range", 0),
+            "bad_orientation_samples": self.dropped_by_status.get("bad_orientation", 0),
+            "wrong_frame_samples": self.dropped_by_status.get("wrong_frame", 0),
             "repeated_stamps": 0,  # nonzero never gets here: rejected
             "out_of_order": 0,
             "first_gaps": [{"t_s": t, "length_s": length} for t, length in self.gap_list],

@@ -6,7 +6,7 @@ pending MCAP chunk and flushes the file whenever asked (the recorder node does i
 ``flush_period_s``) and whenever the chunk exceeds ``chunk_bytes``: a killed writer (SIGKILL,
 power loss) leaves a file whose complete chunks hold everything up to the last flush; only the
 summary section and metadata.yaml are missing.  :func:`repair_bag` rebuilds both from the
-readable records (read by :class:`kinetosis_ros.io.bags.McapRecords`, the same scan the bag
+readable records (read by :mod:`kinetosis_ros.io.mcap_records`, the same scan the bag
 reader falls back to).
 """
 from __future__ import annotations
@@ -115,10 +115,15 @@ def bag_is_readable(path):
 
 
 def repair_bag(path):
-    """Make a bag left by a killed recorder readable again (MCAP summary + metadata.yaml).
+    """Make a bag left by a killed recorder, or damaged later, readable again (MCAP summary +
+    metadata.yaml).
 
-    Every complete record of the ``.mcap`` file is kept; a partly written trailing chunk is
-    dropped.  The original file is kept as ``<name>.mcap.orig``.
+    Every complete record of the ``.mcap`` file up to the first damage is kept (read by
+    :mod:`kinetosis_ros.io.mcap_records`); a partly written or damaged chunk and everything
+    after it are dropped.  A bag that lost data that way is labelled partial in its
+    ``custom_data`` (:data:`kinetosis_ros.io.bags.PARTIAL_KEY`, in metadata.yaml and the MCAP
+    copy of it), so ``kinetosis score`` still reports it partial after the repair.  The original
+    file is kept as ``<name>.mcap.orig``; the new one is written beside it and moved in place.
 
     Parameters
     ----------
@@ -128,27 +133,56 @@ def repair_bag(path):
     Returns
     -------
     dict
-        ``{"repaired": bool, "messages": int, "topics": {topic: count}, "truncated": bool}``
+        ``{"repaired": bool, "messages": int, "topics": {topic: count}, "truncated": bool,
+        "reason": str | None}``; ``truncated`` means data was lost (the bag is partial).
 
     Raises
     ------
     InputError
-        No .mcap file, or nothing readable in it.
+        No .mcap file, not MCAP, nothing readable in it, or the directory is not writable.
     """
     path = Path(path)
+    if not path.is_dir():
+        raise InputError(f"{path}: not a bag directory")
     mcaps = sorted(path.glob("*.mcap"))
     if not mcaps:
         raise InputError(f"{path}: no .mcap file to repair")
     if (path / "metadata.yaml").exists() and bag_is_readable(path):
-        return {"repaired": False, "messages": None, "topics": None, "truncated": False}
+        return {"repaired": False, "messages": None, "topics": None, "truncated": False,
+                "reason": None}
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise InputError(f"{path}: cannot repair: directory not writable (permission denied)")
     src = mcaps[0]
-    records, messages = scan_mcap(src)
-    schemas, channels, truncated = records.schemas, records.channels, records.truncated
+    scan, messages = scan_mcap(src)
+    if scan is None:
+        raise InputError(f"{src}: the MCAP file ends inside its magic: nothing to repair")
+    schemas, channels, report = scan.schemas, scan.channels, scan.report
     if not channels:
-        raise InputError(f"{src}: no readable channel in the MCAP file")
+        raise InputError(f"{src}: no readable channel in the MCAP file"
+                         + (f" ({report.error})" if report.error else ""))
+    reason = report.describe() if report.damaged else None
     tmp = path.with_name(path.name + ".repair-tmp")
-    if tmp.exists():
-        shutil.rmtree(tmp)
+    try:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        counts = _write_repaired(tmp, schemas, channels, messages, reason)
+        os.replace(src, src.with_name(src.name + ".orig"))
+        os.replace(tmp / f"{tmp.name}.mcap", path / src.name)
+        meta = (tmp / "metadata.yaml").read_text().replace(f"{tmp.name}.mcap", src.name)
+        (tmp / "metadata.yaml").write_text(meta)
+        os.replace(tmp / "metadata.yaml", path / "metadata.yaml")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot repair: {exc.strerror or exc}") from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {"repaired": True, "messages": sum(counts.values()), "topics": counts,
+            "truncated": reason is not None, "reason": reason}
+
+
+def _write_repaired(tmp, schemas, channels, messages, reason):
+    """The readable messages into a new bag at ``tmp``; label it partial with ``reason``."""
+    from kinetosis_ros.io.bags import PARTIAL_KEY
+
     typestore = jazzy_typestore()   # a copy of its own: the bag's own types get registered
     writer = BagWriter(tmp, chunk_bytes=1 << 20, typestore=typestore)
     topic_of = {}
@@ -167,15 +201,10 @@ def repair_bag(path):
     for cid, t_ns, data in messages:
         if cid in topic_of:
             writer.write(topic_of[cid], t_ns, data)
+    if reason:
+        writer._writer.set_custom_data(PARTIAL_KEY, reason)
     writer.close()
-    counts = dict(writer.counts)
-    os.replace(src, src.with_name(src.name + ".orig"))
-    os.replace(writer.mcap_path, path / src.name)
-    meta = (tmp / "metadata.yaml").read_text().replace(writer.mcap_path.name, src.name)
-    (path / "metadata.yaml").write_text(meta)
-    shutil.rmtree(tmp)
-    return {"repaired": True, "messages": sum(counts.values()), "topics": counts,
-            "truncated": truncated}
+    return dict(writer.counts)
 
 
 def rosbags_qos(profile):

@@ -17,7 +17,13 @@ Header stamps (and log times) are the resampling grid, ``t0 + k dt``: the input 
 uniformly sampled input.
 
 CSV / Parquet columns: ``stamp_ns``, ``t_s`` (from the first sample), ``fmss_<model>`` (IN1:
-``msi_pct_in1``), ``conflict_<model>_x|y|z``.
+``msi_pct_in1``), ``conflict_<model>_x|y|z``; the CSV also ``partial`` (1 on every row of a
+partial result).
+
+Partial results (a truncated or damaged bag, a model restart; see docs/faults.md) are labelled
+in every output: CSV column ``partial`` = 1, Parquet file metadata ``kinetosis.partial`` =
+``true`` with ``kinetosis.partial_reasons``, result bag ``custom_data`` ``kinetosis.partial``
+(metadata.yaml and its copy inside the MCAP) = the reasons.
 """
 from __future__ import annotations
 
@@ -51,11 +57,19 @@ def hill_drive(conflict, severity=None):
     return norm, sev.P * ratio / (1.0 + ratio)
 
 
+PARTIAL_METADATA_KEY = "kinetosis.partial"
+PARTIAL_REASONS_KEY = "kinetosis.partial_reasons"
+
+
 def columns(models):
     cols = ["stamp_ns", "t_s"] + [score_column(m) for m in models]
     for m in models:
         cols += [f"conflict_{m}_{axis}" for axis in "xyz"]
     return cols
+
+
+def partial_text(reasons):
+    return "; ".join(reasons)
 
 
 def _block(t_ns, fmss, conflict, models, t0_ns):
@@ -73,7 +87,7 @@ class CsvSink:
     def open(self, models):
         self.models = list(models)
         self._file = open(self.path, "w", encoding="utf-8", newline="")
-        self._file.write(",".join(columns(self.models)) + "\n")
+        self._file.write(",".join(columns(self.models) + ["partial"]) + "\n")
         self._t0 = None
 
     def write(self, t_ns, fmss, conflict):
@@ -86,13 +100,26 @@ class CsvSink:
         text = io.StringIO()
         np.savetxt(text, block, delimiter=",", fmt=["%.6f"] + ["%.9g"] * (block.shape[1] - 1))
         lines = text.getvalue().splitlines()
-        self._file.write("".join(f"{int(t)},{line}\n"
+        # ``partial`` is 0 while streaming; close() rewrites it when the result turns out partial.
+        self._file.write("".join(f"{int(t)},{line},0\n"
                                  for t, line in zip(np.asarray(t_ns, np.int64).tolist(), lines)))
 
-    def close(self):
-        if self._file is not None:
-            self._file.close()
-            self._file = None
+    def close(self, partial_reasons=None):
+        if self._file is None:
+            return
+        self._file.close()
+        self._file = None
+        if partial_reasons:
+            self._mark_partial()
+
+    def _mark_partial(self):
+        tmp = self.path.with_name(self.path.name + ".partial")
+        with open(self.path, encoding="utf-8") as src, \
+                open(tmp, "w", encoding="utf-8", newline="") as dst:
+            dst.write(src.readline())
+            for line in src:
+                dst.write(line[:-2] + "1\n")
+        tmp.replace(self.path)
 
 
 class ParquetSink:
@@ -129,10 +156,14 @@ class ParquetSink:
             self._writer = pq.ParquetWriter(str(self.path), table.schema)
         self._writer.write_table(table)
 
-    def close(self):
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+    def close(self, partial_reasons=None):
+        if self._writer is None:
+            return
+        self._writer.add_key_value_metadata({
+            PARTIAL_METADATA_KEY: "true" if partial_reasons else "false",
+            PARTIAL_REASONS_KEY: partial_text(partial_reasons or [])})
+        self._writer.close()
+        self._writer = None
 
 
 class BagSink:
@@ -162,8 +193,10 @@ class BagSink:
                 self._writer.write(conflict_topic, rm.build_vector3_stamped(
                     self.types, stamp, FRAME_BODY, conflict[m][i]), stamp)
 
-    def close(self):
+    def close(self, partial_reasons=None):
         if self._open:
+            if partial_reasons:
+                self._writer.set_partial(partial_text(partial_reasons))
             self._writer.__exit__(None, None, None)
             self._open = False
 

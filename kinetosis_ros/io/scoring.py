@@ -25,6 +25,7 @@ from kinetosis_ros.io import sources as src
 from kinetosis_ros.io.bags import open_bag
 from kinetosis_ros.io.quality import QualityPolicy, StreamQuality, nominal_interval_ns
 from kinetosis_ros.io.resample import GridAligner, UniformResampler
+from kinetosis_ros.models.validity import simulate_finite
 
 
 
@@ -124,6 +125,8 @@ class BagScorer:
             self.series[f"conflict/{n}"] = []
         self.series_step = None
         self.cabin = None  # CabinStream once the grid is known
+        # Output guard (models.validity.simulate_finite): restarts after non-finite output.
+        self.guard = {n: {"restarts": 0, "held_samples": 0, "first_t_s": None} for n in self.models}
 
     # ---- main loop ------------------------------------------------------------------------
     def run(self) -> ScoreResult:
@@ -153,7 +156,8 @@ class BagScorer:
             while stream.pending:
                 batch = stream.pending.pop(0)
                 t_ns = batch.log_ns if stream.use_log_time else batch.t_ns
-                keep = stream.quality.check(t_ns, batch.finite & self._orientation_ok(batch))
+                keep = stream.quality.check(t_ns, batch.finite & self._orientation_ok(batch),
+                                            batch.status)
                 k, grid_t, values = stream.resampler.push(t_ns[keep], batch.values[keep])
                 if k.size:
                     self.aligner.push(index, k, grid_t, values)
@@ -268,7 +272,9 @@ class BagScorer:
             self._score_seats(inputs, dt)
         fmss, conflict = {}, {}   # the models' scores: FMSS, or MSI % for IN1
         for name, model in self.models.items():
-            res = model.simulate(inputs, dt, state=self.model_state[name])
+            res, guard = simulate_finite(model, inputs, dt, state=self.model_state[name])
+            if guard:
+                self._count_guard(name, guard, t_ns)
             self.model_state[name] = res.state
             fmss[name], conflict[name] = res.score, res.conflict_head
             self.fmss_max[name] = max(self.fmss_max[name], float(np.max(res.score)))
@@ -300,6 +306,14 @@ class BagScorer:
             self.cabin = CabinStream(cabin, reference, dt, _make_models(paper_models))
         self.cabin.update(inputs)
 
+    def _count_guard(self, name, guard, t_ns):
+        counts = self.guard[name]
+        counts["restarts"] += len(guard.restarts)
+        counts["held_samples"] += guard.held
+        if counts["first_t_s"] is None:
+            at = guard.restarts[0] if guard.restarts else len(t_ns) - guard.held
+            counts["first_t_s"] = (int(t_ns[min(at, len(t_ns) - 1)]) - self.t0_ns) / NS_PER_S
+
     def _bound_series(self):
         """Keep the plot/JSON series at most ``MAX_SERIES_POINTS`` long: memory stays flat
         however long the bag.  When it overflows, the decimation step doubles and every other
@@ -320,11 +334,12 @@ class BagScorer:
         primary = quality[self.streams[0].spec.topic]
         q = dict(primary)
         q["truncated"] = bool(self.bag.truncated)
-        q["notes"] = list(self.notes)
+        q["notes"] = list(dict.fromkeys([*self.notes, *self.bag.reading_notes]))
+        q["model_guard"] = self.guard
         if len(self.streams) > 1:
             q["streams"] = quality
         n = max(self.grid_samples, 1)
-        return {
+        summary = {
             "bag": str(self.bag.path),
             "topic": self.source.label,
             "source": self.source.kind,
@@ -342,6 +357,27 @@ class BagScorer:
             "quality": q,
             **(self.cabin.summary() if self.cabin is not None else {}),
         }
+        reasons = self._partial_reasons(summary)
+        summary["partial"] = bool(reasons)
+        summary["partial_reasons"] = reasons
+        return summary
+
+    def _partial_reasons(self, summary):
+        """Why this result is not a complete, trustworthy score (empty: it is)."""
+        reasons = list(self.bag.partial_reasons)
+        for name, g in self.guard.items():
+            if g["restarts"] or g["held_samples"]:
+                reasons.append(
+                    f"{name} model output went non-finite (first at t = {g['first_t_s']:.3f} s): "
+                    f"restarted {g['restarts']} time(s) from a fresh state"
+                    + (f", {g['held_samples']} output sample(s) held" if g["held_samples"] else "")
+                    + "; the FMSS after a restart has lost its history")
+        bad = [key for key in ("fmss_final", "fmss_max", "conflict_final", "conflict_rms")
+               if not np.all(np.isfinite(np.asarray(list(summary[key].values()), float)))]
+        bad += [key for key in ("msdv_z", "vi_pct") if not np.isfinite(summary[key])]
+        if bad:
+            reasons.append(f"non-finite result(s): {', '.join(bad)}")
+        return reasons
 
     def _scores_summary(self):
         """FMSS of the paper's models under ``fmss_*``, IN1's MSI (%) under ``msi_*_pct``."""
@@ -367,7 +403,8 @@ def _concat_decoded(batches):
     return src.Decoded(
         np.concatenate([b.t_ns for b in batches]), np.concatenate([b.log_ns for b in batches]),
         np.concatenate([b.values for b in batches]), np.concatenate([b.finite for b in batches]),
-        np.concatenate([b.has_orientation for b in batches]) if has_q else None)
+        np.concatenate([b.has_orientation for b in batches]) if has_q else None,
+        np.concatenate([b.status for b in batches]))
 
 
 def score_bag(path, options: ScoreOptions = ScoreOptions(), sinks=()) -> ScoreResult:
@@ -380,9 +417,17 @@ def score_bag(path, options: ScoreOptions = ScoreOptions(), sinks=()) -> ScoreRe
 
 
 def summary_row(path, options: ScoreOptions = ScoreOptions()):
-    """Score one bag for a fleet table: the summary, or ``{"bag", "error"}`` (picklable)."""
+    """Score one bag for a fleet table: the summary, or ``{"bag", "error"}`` (picklable).
+
+    A fleet scores every readable bag: whatever goes wrong with one bag -- bad input, an
+    unreadable file, even a bug -- becomes its row's ``error``, never the fleet's end.
+    """
     try:
         return score_bag(path, options).summary
     except InputError as exc:
         return {"bag": str(path), "error": str(exc)}
+    except OSError as exc:
+        return {"bag": str(path), "error": f"cannot read: {exc}"}
+    except Exception as exc:  # noqa: BLE001 - one bag's bug must not abort the fleet
+        return {"bag": str(path), "error": f"internal error ({type(exc).__name__}: {exc})"}
 

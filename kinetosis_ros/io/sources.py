@@ -23,19 +23,25 @@ from kinetosis_ros.contract import WORLD_FRAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import cdr
 from kinetosis_ros.io import ros_messages as rm
+from kinetosis_ros.models.validity import BAD_ORIENTATION, OK, WRONG_FRAME, classify
 
 ACCEL_TYPES = (contract.ACCEL_STAMPED, contract.ACCEL_WITH_COVARIANCE_STAMPED)
 
 
 @dataclass
 class Decoded:
-    """One decoded batch of a stream: stamps, value rows, validity."""
+    """One decoded batch of a stream: stamps, value rows, validity.
+
+    ``status`` is the :mod:`kinetosis_ros.models.validity` code of each row (0 = usable);
+    ``finite`` is ``status == 0`` (the name predates the range checks).
+    """
 
     t_ns: np.ndarray
     log_ns: np.ndarray
     values: np.ndarray
     finite: np.ndarray
     has_orientation: np.ndarray | None = None
+    status: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -132,19 +138,47 @@ def decode(bag, stream: StreamSpec, items) -> Decoded:
     if stream.msgtype == contract.IMU:
         arrays = cdr.imu_cdr_to_arrays(raws) if bag.is_cdr else None
         if arrays is None:
-            arrays = rm.imu_messages_to_arrays(bag.deserialize(r, contract.IMU) for r in raws)
+            msgs, log_ns = _deserialize_all(bag, raws, log_ns, contract.IMU)
+            arrays = rm.imu_messages_to_arrays(msgs)
+            frames = [m.header.frame_id for m in msgs]
+        else:
+            frames = [cdr.cdr_header_frame_id(r) for r in raws]
         values = np.concatenate([arrays.orientation_xyzw, arrays.angular_velocity_flu,
                                  arrays.specific_force_flu], axis=1)
-        return Decoded(arrays.stamp_ns, log_ns, values, np.isfinite(values).all(axis=1),
-                       arrays.has_orientation)
-    msgs = [bag.deserialize(r, stream.msgtype) for r in raws]
+        status = classify(values[:, IMU_Q], values[:, IMU_W], values[:, IMU_S])
+        if frames:
+            # The stream's frame is its first message's; another one cannot be mixed in.
+            expected = bag.stream_frames.setdefault(stream.topic, frames[0])
+            wrong = np.fromiter((f != expected for f in frames), bool, len(frames))
+            status[wrong & (status == OK)] = WRONG_FRAME
+        # REP-145 "no orientation" is handled by the --no-orientation policy, not here.
+        no_q = ~np.asarray(arrays.has_orientation, bool)
+        status[no_q & (status == BAD_ORIENTATION)] = OK
+        return Decoded(arrays.stamp_ns, log_ns, values, status == OK, arrays.has_orientation,
+                       status)
+    msgs, log_ns = _deserialize_all(bag, raws, log_ns, stream.msgtype)
     if stream.msgtype == contract.ODOMETRY:
         rows = [rm.odometry_to_arrays(m) for m in msgs]
         t = np.array([r[0] for r in rows], dtype=np.int64)
         values = np.array([np.concatenate([r[2], r[4]]) for r in rows]).reshape(-1, 7)
+        status = classify(values[:, ODOM_Q], values[:, ODOM_W])
     else:
         rows = [rm.accel_to_arrays(m) for m in msgs]
         t = np.array([r[0] for r in rows], dtype=np.int64)
         world = np.array([m.header.frame_id.lstrip("/") in WORLD_FRAMES for m in msgs], bool)
         values = np.column_stack([np.array([r[1] for r in rows]).reshape(-1, 3), world])
-    return Decoded(t, log_ns, values, np.isfinite(values).all(axis=1))
+        status = classify(specific_force=values[:, :3])
+    return Decoded(t, log_ns, values, status == OK, status=status)
+
+
+def _deserialize_all(bag, raws, log_ns, msgtype):
+    """Messages and their log times; an undecodable message (damaged payload) is dropped and
+    counted on the bag (``bag.malformed``), which labels the result partial."""
+    msgs, keep = [], []
+    for i, raw in enumerate(raws):
+        try:
+            msgs.append(bag.deserialize(raw, msgtype))
+            keep.append(i)
+        except InputError as exc:
+            bag.note_malformed(int(log_ns[i]), str(exc))
+    return msgs, log_ns[keep]

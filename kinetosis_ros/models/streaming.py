@@ -19,6 +19,7 @@ from kinetosis_ros.models.online import OneSampleStep
 from kinetosis_ros.models.parameters import SVCParams
 from kinetosis_ros.models.pipeline import make_model
 from kinetosis_ros.models.severity import hill
+from kinetosis_ros.models.validity import STATUS_NAMES, classify_sample, simulate_finite
 
 N_RATE_ESTIMATE = 10
 """Intervals whose median fixes the nominal sample interval when ``sample_rate_hz`` is 0."""
@@ -49,8 +50,9 @@ class StreamingEstimator:
         self.dt_s = 1.0 / sample_rate_hz if sample_rate_hz > 0 else None
         self.max_gap_s = float(max_gap_s)
         self.counts = dict(samples=0, processed=0, filled=0, gaps=0, non_finite=0,
-                           bad_orientation=0, malformed=0, out_of_order=0, repeated=0,
-                           time_jumps=0, restarts=0)
+                           out_of_range=0, bad_orientation=0, malformed=0, out_of_order=0,
+                           repeated=0, time_jumps=0, restarts=0, model_restarts=0,
+                           held_outputs=0)
         self.max_interval_s = 0.0
         self._pending = []          # (stamp_ns, s, w, q) accepted, not yet run through the models
         self._startup = []          # samples held back until the nominal rate is known
@@ -96,13 +98,11 @@ class StreamingEstimator:
                                    *orientation_xyzw)))
         if len(values) != 10:
             raise ValueError("an IMU sample has 3 + 3 + 4 values, got %d" % len(values))
-        if not all(map(math.isfinite, values)):
-            self.counts["non_finite"] += 1
-            return "non_finite"
-        qx, qy, qz, qw = values[6:10]
-        if abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) > 2e-3:
-            self.counts["bad_orientation"] += 1
-            return "bad_orientation"
+        status = classify_sample(values)   # models.validity: the scorer's rules, one home
+        if status:
+            problem = STATUS_NAMES[status]
+            self.counts[problem] += 1
+            return problem
         sample = (int(stamp_ns), values[0:3], values[3:6], values[6:10])
         if self._last_stamp_ns is not None:
             interval_ns = stamp_ns - self._last_stamp_ns
@@ -144,6 +144,12 @@ class StreamingEstimator:
         if self.cabin is not None:
             self.seats.add(stamp, s, w, q)
         step = self.fast.step(s, w, q, self.states)
+        if not all(map(math.isfinite, (v for c, *rest in step.values() for v in (*c, *rest)))):
+            # Output guard: never publish NaN; the array path restarts the model (flush).
+            self._pending.append((stamp, s, w, q))
+            self.states = {m: None for m in self.model_names}
+            self.counts["model_restarts"] += 1
+            return None
         for name, (c, fmss, drive, _) in step.items():
             self.last[name] = (stamp, c, fmss, drive)
         self.counts["processed"] += 1
@@ -235,7 +241,9 @@ class StreamingEstimator:
         out = {"stamp_ns": stamp}
         sev = self.params.severity
         for name, model in self.models.items():
-            result = model.simulate(inputs, self.dt_s, self.states[name])
+            result, guard = simulate_finite(model, inputs, self.dt_s, self.states[name])
+            self.counts["model_restarts"] += len(guard.restarts)
+            self.counts["held_outputs"] += guard.held
             self.states[name] = result.state
             norm = np.linalg.norm(result.conflict_head, axis=-1)
             drive = sev.P * hill(norm, sev.b_mps2, sev.n)

@@ -303,8 +303,8 @@ class KinetosisEstimator(Node):
             if len(window) > 1 and window[-1] > window[0] else 0.0
         lat_median, lat_p99 = (np.percentile(self._latency.values(), [50.0, 99.0]) * 1e3
                                if len(self._latency) else (0.0, 0.0))
-        bad = (c["non_finite"] + c["bad_orientation"] + c["malformed"] + c["out_of_order"]
-               + c["repeated"])
+        bad = (c["non_finite"] + c["out_of_range"] + c["bad_orientation"] + c["malformed"]
+               + c["out_of_order"] + c["repeated"] + c["model_restarts"] + c["held_outputs"])
         level, message = DIAG_OK, "ok"
         if c["samples"] == 0:
             level, message = DIAG_WARN, "no input yet"

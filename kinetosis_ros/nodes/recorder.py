@@ -16,6 +16,7 @@ Parameters: see :class:`Recorder` and docs/ros.md.
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 import time
@@ -179,7 +180,9 @@ def main(args=None):
 
 
 def repair_main(argv):
-    """``recorder --repair BAG_DIR``: rebuild the summary and metadata.yaml of a killed bag."""
+    """``recorder --repair BAG_DIR``: rebuild the summary and metadata.yaml of a killed or
+    damaged bag.  Exit 0 repaired (nothing lost), 1 repaired but data was lost to damage (the bag
+    is labelled partial), 2 bad input, 3 internal error."""
     parser = argparse.ArgumentParser(prog="recorder --repair",
                                      description="rebuild summary and metadata.yaml")
     parser.add_argument("--repair", required=True, metavar="BAG_DIR")
@@ -189,7 +192,15 @@ def repair_main(argv):
     except InputError as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return 2
-    print(result)
+    except Exception as exc:  # noqa: BLE001 - last resort: a clear line, not a traceback
+        print(f"recorder: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 3
+    print(json.dumps(result))
+    if result["truncated"]:
+        # Exit 1: partial result, labelled in the bag (custom_data kinetosis.partial).
+        print(f"recorder: {ns.repair}: repaired, but data was lost: {result['reason']} "
+              "(the bag is labelled partial)", file=sys.stderr)
+        return 1
     return 0
 
 

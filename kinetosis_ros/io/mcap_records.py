@@ -1,0 +1,376 @@
+"""One robust, record-by-record MCAP reader for every file tool (score, repair, fleets).
+
+A recorder killed mid-write, a copy cut short or a flipped byte damages an MCAP file somewhere;
+everything before the damage is still good.  :func:`scan` reads the data section record by
+record (MCAP specification, https://mcap.dev/spec) with every length checked against the bytes
+that are really there, decompresses each chunk (zstd, lz4 or none), checks the chunk's CRC-32
+when the writer stored one, and stops at the first record or chunk it cannot decode.  It never
+raises for damage: the :class:`ScanReport` says how far it got (byte offset, percentage,
+messages before the damage) and why it stopped.  Only a file that is not MCAP at all (wrong
+magic) or cannot be opened is an :class:`~kinetosis_ros.errors.InputError`.
+
+The reader also collects the file's Metadata records, so a label written by
+``recorder --repair`` (rosbag2 ``custom_data`` inside the embedded ``serialized_metadata``)
+travels with the ``.mcap`` file even without its ``metadata.yaml``.
+"""
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from kinetosis_ros.errors import InputError
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_MESSAGE_INDEX, OP_METADATA, OP_DATA_END = 0x07, 0x0C, 0x0F
+KNOWN_OPS = range(0x01, 0x10)
+"""Opcodes of the MCAP specification.  0x10-0x7F are reserved: in a file written by a ROS tool
+one of them means a damaged opcode byte, not a future record type."""
+PRIVATE_OPS = range(0x80, 0x100)
+
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+_CHUNK_HEAD = struct.Struct("<QQQI")
+
+
+class Damage(Exception):
+    """A record that cannot be decoded (internal: ends the scan, never escapes it)."""
+
+
+@dataclass(frozen=True)
+class Schema:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class Channel:
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+    metadata: dict
+
+
+@dataclass
+class ScanReport:
+    """How far a scan got.
+
+    Attributes
+    ----------
+    path : the file
+    size_bytes : file size
+    good_bytes : offset just past the last record that decoded (the damage starts there)
+    messages : messages yielded before the damage
+    error : why the scan stopped early at a record it could not decode (None: no damage)
+    complete : True when the data section ended properly (DataEnd or Footer record)
+    unterminated : True when the file ends on a record boundary without DataEnd/Footer (a
+        killed recorder): everything in the file was read, nothing was cut
+    metadata : {name: {key: value}} of the Metadata records read
+    """
+
+    path: Path
+    size_bytes: int = 0
+    good_bytes: int = 0
+    messages: int = 0
+    error: str | None = None
+    complete: bool = False
+    unterminated: bool = False
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def damaged(self):
+        return self.error is not None
+
+    @property
+    def percent_read(self):
+        return 100.0 * self.good_bytes / self.size_bytes if self.size_bytes else 0.0
+
+    def describe(self):
+        """One sentence for the user: where the damage is and what was kept."""
+        if not self.damaged:
+            end = (" up to its last complete record (no summary: recorder killed or still "
+                   "writing)" if self.unterminated else " completely")
+            return f"{self.path}: read{end} ({self.messages} messages)"
+        return (f"{self.path}: damaged after byte {self.good_bytes} of {self.size_bytes} "
+                f"(the first {self.percent_read:.1f} % of the file is intact): {self.error}; "
+                f"{self.messages} messages before the damage were kept")
+
+
+# --------------------------------------------------------------------------------------------
+# primitive decoding with bounds checks
+# --------------------------------------------------------------------------------------------
+class _Cursor:
+    """Reads little-endian MCAP primitives from a buffer; Damage instead of IndexError."""
+
+    __slots__ = ("buf", "pos", "end")
+
+    def __init__(self, buf, pos=0, end=None):
+        self.buf, self.pos, self.end = buf, pos, len(buf) if end is None else end
+
+    def need(self, n, what):
+        if n < 0 or self.pos + n > self.end:
+            raise Damage(f"{what} needs {n} bytes, only {self.end - self.pos} left in the record")
+
+    def unpack(self, st, what):
+        self.need(st.size, what)
+        value = st.unpack_from(self.buf, self.pos)
+        self.pos += st.size
+        return value
+
+    def u16(self, what):
+        return self.unpack(_U16, what)[0]
+
+    def u32(self, what):
+        return self.unpack(_U32, what)[0]
+
+    def u64(self, what):
+        return self.unpack(_U64, what)[0]
+
+    def raw(self, n, what):
+        self.need(n, what)
+        out = bytes(self.buf[self.pos:self.pos + n])
+        self.pos += n
+        return out
+
+    def string(self, what):
+        data = self.raw(self.u32(what), what)
+        try:
+            return data.decode("utf-8")
+        except UnicodeDecodeError:
+            raise Damage(f"{what} is not UTF-8") from None
+
+    def string_map(self, what):
+        size = self.u32(what)
+        self.need(size, what)
+        inner = _Cursor(self.buf, self.pos, self.pos + size)
+        self.pos += size
+        out = {}
+        while inner.pos < inner.end:
+            key = inner.string(what)
+            out[key] = inner.string(what)
+        return out
+
+
+def _decompressor(compression):
+    if compression == "":
+        return lambda data, size: data
+    if compression == "zstd":
+        try:
+            from compression import zstd  # Python 3.14
+        except ImportError:
+            try:
+                from backports import zstd
+            except ImportError:
+                zstd = None
+        if zstd is not None:
+            return lambda data, size: zstd.decompress(data)
+        import zstandard
+
+        return lambda data, size: zstandard.ZstdDecompressor().decompress(
+            data, max_output_size=size)
+    if compression == "lz4":
+        from lz4.frame import decompress
+
+        return lambda data, size: decompress(data)
+    raise Damage(f"unsupported chunk compression {compression!r}")
+
+
+def _chunk_records(content, offset):
+    """The uncompressed inner records of a Chunk record's content (Damage when corrupt)."""
+    c = _Cursor(content)
+    _, _, size, crc = c.unpack(_CHUNK_HEAD, "chunk header")
+    compression = c.string("chunk compression")
+    compressed = c.raw(c.u64("chunk data length"), "chunk data")
+    try:
+        data = _decompressor(compression)(compressed, size)
+    except Damage:
+        raise
+    except Exception as exc:  # noqa: BLE001 - zstd/lz4 raise their own types for bad data
+        raise Damage(f"chunk at byte {offset} does not decompress "
+                     f"({compression}: {type(exc).__name__}: {exc})") from None
+    if len(data) != size:
+        raise Damage(f"chunk at byte {offset} holds {len(data)} bytes, its header says {size}")
+    if crc and zlib.crc32(data) != crc:
+        raise Damage(f"chunk at byte {offset}: CRC-32 mismatch (corrupted data)")
+    return data
+
+
+# --------------------------------------------------------------------------------------------
+# the scan
+# --------------------------------------------------------------------------------------------
+class Scan:
+    """Iterate the messages of one MCAP file, stopping cleanly at the first damage.
+
+    Usage::
+
+        scan = Scan(path)
+        for channel, log_time_ns, data in scan.messages():
+            ...
+        scan.report  # ScanReport: how far it got
+        scan.schemas, scan.channels  # by id, as read so far
+
+    Raises InputError (at construction) when the file cannot be opened or is not MCAP.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.schemas = {}
+        self.channels = {}
+        try:
+            with open(self.path, "rb") as f:
+                head = f.read(32)
+                size = os.fstat(f.fileno()).st_size
+        except IsADirectoryError:
+            raise InputError(f"{self.path}: is a directory, not an MCAP file") from None
+        except OSError as exc:
+            raise InputError(f"{self.path}: cannot read: {exc.strerror or exc}") from None
+        self.report = ScanReport(self.path, size_bytes=size)
+        check_magic(self.path, head)
+
+    def messages(self, topics=None):
+        """Yield ``(Channel, log_time_ns, data bytes)`` in file order (only ``topics`` when
+        given); see the class doc."""
+        report = self.report
+        report.messages, report.error, report.complete = 0, None, False
+        report.unterminated = False
+        # Memory-mapped: the OS pages the file in and out, a long bag is never loaded whole.
+        try:
+            with open(self.path, "rb") as f:
+                mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{self.path}: cannot read: {exc}") from None
+        try:
+            yield from self._scan(memoryview(mapped), topics)
+        finally:
+            try:
+                mapped.close()
+            except BufferError:  # a caller still holds a view: the GC closes it later
+                pass
+
+    def _scan(self, view, topics):
+        report = self.report
+        pos = len(MAGIC)
+        report.good_bytes = pos
+        end = len(view)
+        try:
+            while pos < end:
+                op, content, next_pos = _next_record(view, pos, end)
+                if op == OP_CHUNK:
+                    inner = _chunk_records(content, pos)
+                    yield from self._records(memoryview(inner), 0, len(inner), topics, pos)
+                elif op in (OP_DATA_END, OP_FOOTER):
+                    report.good_bytes = next_pos
+                    report.complete = True
+                    return
+                else:
+                    yield from self._one(op, content, topics, pos)
+                pos = next_pos
+                report.good_bytes = pos
+            # Ends on a record boundary without DataEnd/Footer: a killed recorder (or a writer
+            # still at work).  Every record in the file was read; none was cut.
+            report.unterminated = True
+        except Damage as exc:
+            report.error = str(exc)
+
+    def _records(self, view, pos, end, topics, chunk_offset):
+        while pos < end:
+            try:
+                op, content, pos = _next_record(view, pos, end)
+            except Damage as exc:
+                raise Damage(f"inside the chunk at byte {chunk_offset}: {exc}") from None
+            if op == OP_CHUNK:
+                raise Damage(f"chunk at byte {chunk_offset} contains a chunk record")
+            yield from self._one(op, content, topics, chunk_offset)
+
+    def _one(self, op, content, topics, offset):
+        if op == OP_MESSAGE:
+            c = _Cursor(content)
+            channel_id, _, log_time, _ = c.unpack(_MESSAGE_HEAD, "message header")
+            channel = self.channels.get(channel_id)
+            if channel is None:
+                raise Damage(f"message near byte {offset} on unknown channel id {channel_id}")
+            if topics is None or channel.topic in topics:
+                self.report.messages += 1
+                yield channel, log_time, bytes(content[c.pos:])
+        elif op == OP_SCHEMA:
+            c = _Cursor(content)
+            sid = c.u16("schema id")
+            name, encoding = c.string("schema name"), c.string("schema encoding")
+            self.schemas[sid] = Schema(sid, name, encoding, c.raw(c.u32("schema data"),
+                                                                   "schema data"))
+        elif op == OP_CHANNEL:
+            c = _Cursor(content)
+            cid, sid = c.u16("channel id"), c.u16("channel schema id")
+            topic, encoding = c.string("channel topic"), c.string("channel encoding")
+            meta = c.string_map("channel metadata")
+            if sid and sid not in self.schemas:
+                raise Damage(f"channel {topic!r} near byte {offset} names unknown schema {sid}")
+            self.channels[cid] = Channel(cid, sid, topic, encoding, meta)
+        elif op == OP_METADATA:
+            c = _Cursor(content)
+            name = c.string("metadata name")
+            self.report.metadata[name] = c.string_map("metadata")
+        elif op == OP_MESSAGE_INDEX:
+            c = _Cursor(content)
+            c.u16("message index channel")
+            size = c.u32("message index entries")
+            if size % 16 or c.pos + size != len(content):
+                raise Damage(f"message index near byte {offset} has an inconsistent length")
+        elif op not in KNOWN_OPS and op not in PRIVATE_OPS:
+            raise Damage(f"unknown record opcode 0x{op:02x} near byte {offset}")
+        # Header, attachments, indexes, statistics: nothing the tools need.
+
+    def msgtype(self, channel):
+        schema = self.schemas.get(channel.schema_id)
+        return schema.name if schema is not None else None
+
+
+def _next_record(view, pos, end):
+    if end - pos < _RECORD_HEAD.size:
+        raise Damage(f"record at byte {pos} is cut off ({end - pos} of "
+                     f"{_RECORD_HEAD.size} header bytes)")
+    op, length = _RECORD_HEAD.unpack_from(view, pos)
+    start = pos + _RECORD_HEAD.size
+    if length > end - start:
+        raise Damage(f"record 0x{op:02x} at byte {pos} claims {length} bytes, only "
+                     f"{end - start} remain (cut off or damaged length)")
+    return op, view[start:start + length], start + length
+
+
+def check_magic(path, head):
+    """InputError unless ``head`` starts with the MCAP magic; says what the file looks like."""
+    if head[:len(MAGIC)] == MAGIC:
+        return
+    if not head:
+        raise InputError(f"{path}: cannot read bag: empty file (0 bytes), not MCAP")
+    raise InputError(f"{path}: cannot read bag: not an MCAP file ({describe_content(head)}; "
+                     f"an MCAP file "
+                     f"starts with the bytes 89 4D 43 41 50 30 0D 0A)")
+
+
+def describe_content(head):
+    """What a file that is not MCAP seems to be, from its first bytes (for error messages)."""
+    head = bytes(head)
+    if head.startswith(b"SQLite format"):
+        return "it is an SQLite database: a rosbag2 .db3 file"
+    if head.startswith(b"#ROSBAG"):
+        return "it is a ROS 1 bag"
+    if head.startswith(MAGIC):
+        return "it is an MCAP file: name it .mcap"
+    if head.startswith(b"\x89MCAP"):
+        return "its MCAP magic is damaged"
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError:
+        return f"it starts with the bytes {head[:8].hex(' ')}"
+    if all(ch.isprintable() or ch.isspace() for ch in text):
+        return f"it is a text file starting {text[:24]!r}"
+    return f"it starts with the bytes {head[:8].hex(' ')}"
