@@ -234,7 +234,7 @@ def test_synthesize_json_and_parameter_file(tmp_path):
     (["--pm-min", "95"], "--pm-min must be in"),
     (["--pm-min", "-1"], "--pm-min must be in"),
     (["--free", "roll,bogus"], "free axes"),
-    (["--model", "in1"], "not available yet"),
+    (["--model", "in1"], "not implemented for it yet"),
     (["--seeds", "0"], "seeds must be at least 1"),
 ])
 def test_bad_options_exit_2_with_a_message(tmp_path, args, message):

@@ -130,7 +130,8 @@ class SynthesisProblem:
         if self.model not in MODELS:
             raise InputError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
         if self.model != "paper":
-            raise InputError(f"model {self.model!r} is not available yet: only 'paper' (the "
+            raise InputError(f"model {self.model!r}: synthesis is not implemented for it yet "
+                             "(the surrogate needs its hover linearisation); use 'paper' (the "
                              "paper-calibrated 6-DOF SVC model)")
         if self.maxiter < 1 or self.popsize < 2:
             raise InputError("maxiter must be >= 1 and popsize >= 2")
