@@ -21,7 +21,9 @@ def wrapper_source(name, module, interpreter):
     return (
         f"#!{interpreter}\n"
         f"# Generated for `ros2 run {PACKAGE} {name}`.\n"
-        "import sys\n"
-        f"from {module} import main\n"
-        "sys.exit(main())\n"
+        "from kinetosis_ros.nodes.signals import startup_guard\n"
+        "with startup_guard('__main__'):  # Ctrl-C while it loads: exit 0\n"
+        f"    from {module} import main\n"
+        "from kinetosis_ros.nodes.lifecycle import exit_node_process\n"
+        "exit_node_process(main())\n"
     )

@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 DOMAIN_POOL = [d for d in range(10, 101) if d != 77]
@@ -80,21 +81,11 @@ class ManagedProcess:
 
     def stop(self, timeout=10.0):
         """SIGINT, then SIGTERM, then SIGKILL of the group; returns the exit code."""
+        return stop_processes([self], timeout)[self.name]
 
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            if self.popen.poll() is not None:
-                break
-            self.signal(sig)
-            try:
-                self.popen.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                continue
-        if self.popen.poll() is None:
-            self.signal(signal.SIGKILL)
-            self.popen.wait(timeout=timeout)
+    def close_log(self):
         if not self._log.closed:
             self._log.close()
-        return self.popen.returncode
 
     def log(self):
         """The output so far (for error messages)."""
@@ -107,6 +98,43 @@ class ManagedProcess:
 
     def tail(self, n_lines=15):
         return "\n".join(self.log().splitlines()[-n_lines:])
+
+
+def stop_processes(processes, timeout=5.0):
+    """Stop several :class:`ManagedProcess` at once: SIGINT to all, then SIGTERM, then SIGKILL
+    to the groups still running, each after ``timeout`` seconds; ``{name: exit code}``.
+
+    All together, so that stopping a graph takes one timeout, not one per node (the graph's
+    Ctrl-C used to take up to 4 x 20 s on a loaded machine, more than the test's 120 s).  A
+    KeyboardInterrupt (a second Ctrl-C) during the waits does not leave any process behind:
+    the escalation goes on to SIGKILL and the interrupt is raised afterwards.
+    """
+    interrupted = None
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        running = [p for p in processes if p.poll() is None]
+        if not running:
+            break
+        for p in running:
+            p.signal(sig)
+        deadline = time.monotonic() + timeout
+        for p in running:
+            try:
+                p.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+            except KeyboardInterrupt as exc:   # go on: no orphan
+                interrupted = exc
+                break
+    for p in processes:
+        if p.poll() is None:        # SIGKILLed above: reaped in a moment
+            try:
+                p.popen.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                pass
+        p.close_log()
+    if interrupted is not None:
+        raise interrupted
+    return {p.name: p.popen.returncode for p in processes}
 
 
 def node_command(module, params=None, ros_args=(), python=None):

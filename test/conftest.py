@@ -9,16 +9,25 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # printed at the end of the run (faults tried, survived, messages lost).
 # ---------------------------------------------------------------------------------------------
 FAULT_TALLY = {}  # fault class -> {"tried", "survived", "lost"}
+FAULT_DETAILS = []  # (fault class, case, survived, detail): one line per case that has one
 
 
 class FaultTally:
-    def record(self, fault_class, survived, lost=0):
+    def record(self, fault_class, survived, lost=0, case="", detail=""):
         """One fault tried: ``survived`` = the defined behaviour happened; ``lost`` = messages
-        that should have been kept but were not."""
+        that should have been kept but were not; ``case`` and ``detail`` (measured figures,
+        machine load) are printed under the table."""
         row = FAULT_TALLY.setdefault(fault_class, {"tried": 0, "survived": 0, "lost": 0})
         row["tried"] += 1
         row["survived"] += bool(survived)
-        row["lost"] += int(lost)
+        row["lost"] += int(lost or 0)
+        if case or detail:
+            FAULT_DETAILS.append((fault_class, case, bool(survived), detail))
+
+
+def record_case(fault_class, case, survived, lost=0, detail=""):
+    """:meth:`FaultTally.record` for tests that report from helpers (no fixture at hand)."""
+    FaultTally().record(fault_class, survived, lost, case=case, detail=detail)
 
 
 def pytest_terminal_summary(terminalreporter):
@@ -33,6 +42,12 @@ def pytest_terminal_summary(terminalreporter):
         tr.write_line(f"{name:56s} {row['tried']:7d} {row['survived']:9d} {row['lost']:10d}")
         totals = [totals[0] + row["tried"], totals[1] + row["survived"], totals[2] + row["lost"]]
     tr.write_line(f"{'total':56s} {totals[0]:7d} {totals[1]:9d} {totals[2]:10d}")
+    if FAULT_DETAILS:
+        load = os.getloadavg()
+        tr.write_line(f"cases (machine: {os.cpu_count()} cores, load average {load[0]:.1f} "
+                      f"{load[1]:.1f} {load[2]:.1f} at the end):")
+    for fault_class, case, survived, detail in FAULT_DETAILS:
+        tr.write_line(f"  {'ok  ' if survived else 'FAIL'} {fault_class}: {case}: {detail}")
 
 
 import pytest  # noqa: E402

@@ -51,6 +51,9 @@ def _fmss_topic(model):
     return absolute(model_topic("fmss", model))
 
 
+MAX_QOS_DEPTH = 100_000
+"""Upper limit of the nodes' ``qos_depth`` parameter."""
+
 def register(subparsers):
     p = subparsers.add_parser(
         "graph", help="run plant_sim, acah_controller, kinetosis_estimator and recorder as ROS 2 "
@@ -148,7 +151,11 @@ def controller_parameters(path):
 def node_params(args, name, bag):
     """ROS parameters of each node for this run."""
     common = {"use_sim_time": bool(args.lockstep)}
-    depth = max(1000, int(args.duration * args.rate) + 100) if args.lockstep else 1000
+    # Lock-step: the plant does not wait for the estimator and the recorder, so their queues
+    # hold the whole run, up to the parameters' limit (1000 s at 100 Hz; a longer run was
+    # refused); a loss beyond it would show in the bag's per-topic counts.
+    depth = min(MAX_QOS_DEPTH, max(1000, int(args.duration * args.rate) + 100)) \
+        if args.lockstep else 1000
     if name == "recorder":
         return {**common, "output": str(bag), "stamp_source": "header", "qos_depth": depth,
                 "compression": "zstd" if args.compress else "none",
@@ -157,7 +164,9 @@ def node_params(args, name, bag):
         return {**common, "input_qos": "reliable", "sample_rate_hz": float(args.rate),
                 "qos_depth": depth}
     if name == "acah_controller":
-        return {**common, "preset": args.preset, "rate_hz": float(args.rate), "qos_depth": depth}
+        # Lock-step: the plant waits for the controller, a stall is the machine's, not a fault.
+        return {**common, "preset": args.preset, "rate_hz": float(args.rate), "qos_depth": depth,
+                "input_timeout_s": 10.0 if args.lockstep else 0.5}
     if name == "plant_sim":
         return {"rate_hz": float(args.rate), "duration_s": float(args.duration),
                 "lockstep": bool(args.lockstep), "seed": int(args.seed),
@@ -289,32 +298,57 @@ def run_graph(args, bag, log_dir):
         live["plant_exit"] = procs["plant_sim"].poll()
         live["plant_wall_s"] = time.monotonic() - t_loop
         if live["plant_exit"] != 0:
-            say(f"plant_sim failed (exit {live['plant_exit']}):\n{procs['plant_sim'].tail()}")
-        deadline = time.monotonic() + 30.0
-        while not watcher.estimator_caught_up() and time.monotonic() < deadline:
-            check_alive()
-            watcher.spin_for(0.1)
+            # The run is cut short or failed: no reason to wait for the estimator to catch up
+            # with samples the plant never published (and the estimator is not to blame).
+            live["failure"] = plant_failure(live["plant_exit"])
+            say(f"{live['failure']}:\n{procs['plant_sim'].tail()}")
+        else:
+            deadline = time.monotonic() + 30.0
+            while not watcher.estimator_caught_up() and time.monotonic() < deadline:
+                check_alive()
+                watcher.spin_for(0.1)
         live["caught_up"] = watcher.estimator_caught_up()
-        if not live["caught_up"]:
-            say("the estimator did not answer the last IMU sample within 30 s")
+        if not live["caught_up"] and live["plant_exit"] == 0:
+            live["failure"] = "the estimator did not answer the last IMU sample within 30 s"
+            say(live["failure"])
         live["imu_seen"] = watcher.n_imu
         if watcher.n_imu > 1:  # wall time from the first to the last sample of the loop
             live["loop_wall_s"] = watcher.last_imu_wall - watcher.first_imu_wall
         live["fmss_live"] = {m: watcher.fmss[m][1] for m in MODEL_NAMES}
-        # Recorder first: it drains what DDS delivered, then closes the bag.
-        live["exit_codes"] = {"recorder": procs["recorder"].stop(timeout=30.0)}
-        for name in ("kinetosis_estimator", "acah_controller"):
-            live["exit_codes"][name] = procs[name].stop()
+        live["exit_codes"] = stop_graph(procs)
         live["exit_codes"]["plant_sim"] = live["plant_exit"]
         live["wall_time_s"] = time.monotonic() - t_start
         return live
     finally:
-        # Sources first, the recorder last, so that it can drain and close the bag.
-        for name in ("plant_sim", "acah_controller", "kinetosis_estimator", "recorder"):
-            if name in procs:
-                procs[name].stop()
+        stop_graph(procs)
         if watcher is not None:
             watcher.close()
+
+
+def plant_failure(code):
+    """What a non-zero exit code of plant_sim means (see nodes.plant_sim.PlantSim.exit_code)."""
+    import signal
+
+    if code is not None and code > 128:
+        return f"plant_sim was interrupted ({signal.Signals(code - 128).name}) before the end " \
+               "of the run"
+    if code is not None and code < 0:
+        return f"plant_sim was killed ({signal.Signals(-code).name})"
+    return f"plant_sim failed (exit {code})"
+
+
+def stop_graph(procs, timeout=5.0):
+    """Stop the sources together, then the recorder (it writes what they sent and closes the
+    bag); ``{name: exit code}`` of those that were still running."""
+    from kinetosis_ros.processes import stop_processes
+
+    codes = {}
+    try:
+        codes.update(stop_processes([p for n, p in procs.items() if n != "recorder"], timeout))
+    finally:
+        if "recorder" in procs:
+            codes.update(stop_processes([procs["recorder"]], timeout))
+    return codes
 
 
 # ---------------------------------------------------------------------------------------------
@@ -373,6 +407,7 @@ def summarise(args, bag, live):
     sim_s = (n_expected - 1) / args.rate
     return {
         "ok": bool(ok),
+        "failure": live.get("failure") or (None if ok else "unstable loop or missing FMSS"),
         "preset": args.preset, "seed": args.seed, "turbulence": args.turbulence,
         "controller_gains": {k: getattr(args, "controller_params", {}).get(k)
                              for k in ("kp", "ki", "kd")
@@ -404,6 +439,6 @@ def print_summary(s):
         "topics:",
         *(f"  {t:32s} {n:7d}" for t, n in sorted(s["topics"].items())),
         f"bag: {s['bag']}" if s["bag"] else "bag: not kept (use --record DIR)",
-        "ok" if s["ok"] else "FAILED",
+        "ok" if s["ok"] else f"FAILED: {s.get('failure')}",
     ]
     print("\n".join(line for line in lines if line))

@@ -49,10 +49,14 @@ class StreamingEstimator:
         self.models = {m: make_model(m, self.params) for m in self.model_names}
         self.dt_s = 1.0 / sample_rate_hz if sample_rate_hz > 0 else None
         self.max_gap_s = float(max_gap_s)
-        self.counts = dict(samples=0, processed=0, filled=0, gaps=0, non_finite=0,
-                           out_of_range=0, bad_orientation=0, malformed=0, out_of_order=0,
-                           repeated=0, time_jumps=0, restarts=0, model_restarts=0,
-                           held_outputs=0)
+        # filled: samples inserted by holding across a gap; skipped: samples the stamps say
+        # are missing but that a restart passed over (a gap longer than max_gap_s); early:
+        # samples less than half a nominal interval after the last one (input faster than the
+        # nominal rate); foreign_frame: counted by the node (frame ids are not seen here).
+        self.counts = dict(samples=0, processed=0, filled=0, gaps=0, skipped=0, non_finite=0,
+                           out_of_range=0, bad_orientation=0, malformed=0, foreign_frame=0,
+                           out_of_order=0, repeated=0, early=0, time_jumps=0, restarts=0,
+                           model_restarts=0, held_outputs=0)
         self.max_interval_s = 0.0
         self._pending = []          # (stamp_ns, s, w, q) accepted, not yet run through the models
         self._startup = []          # samples held back until the nominal rate is known
@@ -118,6 +122,11 @@ class StreamingEstimator:
                     self.counts["out_of_order"] += 1
                     return "out_of_order"
             else:
+                if self.dt_s is not None and interval_ns < 0.5e9 * self.dt_s:
+                    # Faster than the nominal rate (a flood, a source at a higher rate): the
+                    # models' fixed step would stretch time, so keep one sample per interval.
+                    self.counts["early"] += 1
+                    return "early"
                 self.max_interval_s = max(self.max_interval_s, interval_ns * 1e-9)
                 if self.dt_s is not None:
                     self._bridge(interval_ns)
@@ -171,6 +180,7 @@ class StreamingEstimator:
             return
         if interval_ns * 1e-9 > self.max_gap_s:
             self.counts["time_jumps"] += 1
+            self.counts["skipped"] += k - 1
             self._restart()
             return
         self.counts["gaps"] += 1

@@ -27,19 +27,22 @@ The node exits (code 0) after the last message unless ``loop`` is set.
 """
 from __future__ import annotations
 
-import sys
-import time
-from contextlib import ExitStack
+from kinetosis_ros.nodes.signals import startup_guard
 
-from rclpy.node import Node
+with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
+    import sys
+    import time
+    from contextlib import ExitStack
 
-from kinetosis_ros.contract import CLOCK, TOPIC_CLOCK
-from kinetosis_ros.errors import InputError
-from kinetosis_ros.io.bags import open_bag, playback_schedule
-from kinetosis_ros.io.ros_messages import build_clock, message_class, rclpy_types
-from kinetosis_ros.nodes.lifecycle import run_node
-from kinetosis_ros.nodes.parameters import declare
-from kinetosis_ros.nodes.qos import reliable_qos
+    from rclpy.node import Node
+
+    from kinetosis_ros.contract import CLOCK, TOPIC_CLOCK
+    from kinetosis_ros.errors import InputError
+    from kinetosis_ros.io.bags import open_bag, playback_schedule
+    from kinetosis_ros.io.ros_messages import build_clock, message_class, rclpy_types
+    from kinetosis_ros.nodes.lifecycle import run_node
+    from kinetosis_ros.nodes.parameters import declare
+    from kinetosis_ros.nodes.qos import reliable_qos
 
 TICK_S = 0.001
 """Period of the playback timer (steady clock), s: a message goes out at most this late."""
@@ -139,12 +142,11 @@ class BagPlayer(Node):
                 self.get_logger().info(f"played {self.played} messages")
 
     def wait_for_acks(self, timeout_s=5.0):
-        """Let reliable subscribers receive the last messages before the publishers go away."""
-        from rclpy.duration import Duration
+        """Let reliable subscribers receive the last messages before the publishers go away
+        (at most ``timeout_s`` in all)."""
+        from kinetosis_ros.nodes.lifecycle import wait_for_acks
 
-        for pub in [*self.publishers_by_topic.values(), self.clock_pub]:
-            if pub is not None:
-                pub.wait_for_all_acked(Duration(seconds=timeout_s))
+        wait_for_acks([*self.publishers_by_topic.values(), self.clock_pub], timeout_s)
 
     def close(self):
         self._bag.close()
@@ -161,4 +163,6 @@ def main(args=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from kinetosis_ros.nodes.lifecycle import exit_node_process
+
+    exit_node_process(main())

@@ -32,28 +32,81 @@ Streaming: the models run chunk by chunk with their state passed on (NonlinearSV
 kernel is numba-compiled when numba is installed).  The models assume uniform sampling at the
 nominal rate (parameter ``sample_rate_hz``, or the median of the first intervals): a missing
 stretch shorter than ``max_gap_s`` is filled by holding the last sample, a longer one or a
-backwards jump restarts the models; NaN/Inf, repeated and out-of-order samples are dropped.
-Every such event is counted and reported in the diagnostics (never silently absorbed).
+backwards jump restarts the models; NaN/Inf, repeated and out-of-order samples, and samples
+less than half a nominal interval after the last one (input faster than the nominal rate) are
+dropped; an IMU frame_id other than ``imu_frame_id`` is used as is, but counted.  Every such
+event is counted and reported in the diagnostics, with its count in the period's message and
+WARN/ERROR level (:data:`INPUT_EVENTS`), never silently absorbed.
 """
 from __future__ import annotations
 
-import sys
-import time
-from collections import deque
+from kinetosis_ros.nodes.signals import startup_guard
 
-import numpy as np
-from rclpy.node import Node
+with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
+    import sys
+    import time
+    from collections import deque
 
-from kinetosis_ros.contract import (FRAME_BODY, MODEL_NAMES, TOPIC_ACCEL, TOPIC_CONFLICT, seat_topic,
-                                    TOPIC_DIAGNOSTICS, TOPIC_FMSS, TOPIC_IMU, TOPIC_ODOM)
-from kinetosis_ros.errors import InputError
-from kinetosis_ros.io.cdr import Vector3StampedCdr, imu_from_cdr
-from kinetosis_ros.io.ros_messages import imu_to_arrays
-from kinetosis_ros.models.frames import specific_force_flu_from_accel_scalar
-from kinetosis_ros.models.streaming import RingBuffer, StreamingEstimator
-from kinetosis_ros.nodes.lifecycle import EXECUTORS, run_node
-from kinetosis_ros.nodes.parameters import declare
-from kinetosis_ros.nodes.qos import qos_named, reliable_qos
+    import numpy as np
+    from rclpy.node import Node
+
+    from kinetosis_ros.contract import (FRAME_BODY, MODEL_NAMES, TOPIC_ACCEL, TOPIC_CONFLICT,
+                                        TOPIC_DIAGNOSTICS, TOPIC_FMSS, TOPIC_IMU, TOPIC_ODOM,
+                                        seat_topic)
+    from kinetosis_ros.errors import InputError
+    from kinetosis_ros.io.cdr import Vector3StampedCdr, cdr_header_frame_id, imu_from_cdr
+    from kinetosis_ros.io.ros_messages import imu_to_arrays
+    from kinetosis_ros.models.frames import specific_force_flu_from_accel_scalar
+    from kinetosis_ros.models.streaming import RingBuffer, StreamingEstimator
+    from kinetosis_ros.nodes.lifecycle import EXECUTORS, run_node
+    from kinetosis_ros.nodes.parameters import declare
+    from kinetosis_ros.nodes.qos import qos_named, reliable_qos
+
+
+INPUT_EVENTS = (
+    # (counter, level, text): what the input diagnostics report when a counter grew since the
+    # last diagnostics, most severe first.  One line per fault class of docs/faults.md.
+    ("non_finite", "error", "{n} non-finite sample(s) dropped"),
+    ("out_of_range", "error", "{n} sample(s) beyond the IMU full-scale range dropped"),
+    ("model_restarts", "error", "{n} model restart(s) after a non-finite output"),
+    ("held_outputs", "error", "{n} output(s) held (model output non-finite)"),
+    ("bad_orientation", "error", "{n} sample(s) without a unit orientation dropped"),
+    ("malformed", "error", "{n} undecodable message(s) dropped"),
+    ("time_jumps", "error", "{n} time jump(s): the models restarted"),
+    ("skipped", "error", "{n} sample(s) missing across the jumps (lost by the source or the "
+     "transport)"),
+    ("filled", "warn", "{n} sample(s) missing in {gaps} gap(s), bridged by holding the last "
+     "one (lost by the source or the transport)"),
+    ("out_of_order", "warn", "{n} out-of-order sample(s) dropped"),
+    ("repeated", "warn", "{n} repeated stamp(s) dropped"),
+    ("early", "warn", "{n} sample(s) less than half a nominal interval after the last one "
+     "dropped (input faster than the nominal rate)"),
+    ("foreign_frame", "warn", "{n} sample(s) in a frame other than {frame}, used as if in it "
+     "(no tf2)"),
+)
+
+
+def input_status(counts, previous, stale=False, detail="", frame="base_link"):
+    """``(level, message)`` of the input diagnostics from the counters' growth since the last
+    report (``previous``): every fault of the period named with its count, most severe first,
+    and the latest sample's reason as detail; OK "ok" when nothing happened in the period (the
+    cumulative counters are in the status values)."""
+    from kinetosis_ros.io.ros_messages import DIAG_ERROR, DIAG_OK, DIAG_WARN
+
+    if counts["samples"] == 0:
+        return DIAG_WARN, "no input yet"
+    if stale:
+        return DIAG_WARN, "no input during the last period"
+    delta = {k: counts[k] - previous.get(k, 0) for k in counts}
+    reasons, level = [], DIAG_OK
+    for key, severity, text in INPUT_EVENTS:
+        if delta.get(key, 0) > 0:
+            reasons.append(text.format(n=delta[key], gaps=delta.get("gaps", 0), frame=frame))
+            level = max(level, DIAG_ERROR if severity == "error" else DIAG_WARN)
+    if not reasons:
+        return DIAG_OK, "ok"
+    message = "; ".join(reasons)
+    return level, f"{message} (last: {detail})" if detail else message
 
 
 class KinetosisEstimator(Node):
@@ -91,6 +144,9 @@ class KinetosisEstimator(Node):
             "unless use_sim_time (its timers do not follow /clock)")
         if self.executor_kind not in EXECUTORS:
             raise InputError(f"executor {self.executor_kind!r}: choose from {EXECUTORS}")
+        self.frame_id = declare(self, "imu_frame_id", FRAME_BODY, "frame_id the IMU samples "
+                                "must have (base_link = head frame); others are used as if in "
+                                "it, counted and diagnosed (no tf2); '' accepts any")
         diag_period = declare(self, "diagnostics_period_s", 1.0, "diagnostics period, s of "
                               "input stamps (node clock while no input arrives)",
                               low=0.01, high=3600.0)
@@ -144,6 +200,7 @@ class KinetosisEstimator(Node):
         self._window = deque(maxlen=4096)     # (stamp_ns) of recent accepted samples
         self._latency = RingBuffer(4096)      # seconds spent per callback
         self._last_reason = ""
+        self._counts_at_diag = dict(self.core.counts)   # counters at the last diagnostics
         # Diagnostics follow the input stamps (one per period of data, deterministic in
         # lock-step and in replay); the node-clock timer reports only when input stops.
         self.diag_period_ns = int(round(diag_period * 1e9))
@@ -166,6 +223,12 @@ class KinetosisEstimator(Node):
             self._latency.append(time.perf_counter() - t0)
             return
         stamp, q, w, s, has_orientation = fields
+        if self.frame_id and isinstance(msg, bytes) and \
+                cdr_header_frame_id(msg) != self.frame_id:
+            self.core.counts["foreign_frame"] += 1
+            frame = cdr_header_frame_id(msg) or ""
+            self._last_reason = (f"IMU frame_id {frame!r}, expected "
+                                 f"{self.frame_id!r}")
         if not has_orientation:
             self.core.counts["samples"] += 1
             self.core.counts["bad_orientation"] += 1
@@ -303,17 +366,10 @@ class KinetosisEstimator(Node):
             if len(window) > 1 and window[-1] > window[0] else 0.0
         lat_median, lat_p99 = (np.percentile(self._latency.values(), [50.0, 99.0]) * 1e3
                                if len(self._latency) else (0.0, 0.0))
-        bad = (c["non_finite"] + c["out_of_range"] + c["bad_orientation"] + c["malformed"]
-               + c["out_of_order"] + c["repeated"] + c["model_restarts"] + c["held_outputs"])
-        level, message = DIAG_OK, "ok"
-        if c["samples"] == 0:
-            level, message = DIAG_WARN, "no input yet"
-        elif stale:
-            level, message = DIAG_WARN, "no input during the last period"
-        elif bad or c["gaps"] or c["time_jumps"]:
-            level = DIAG_ERROR if (bad or c["time_jumps"]) else DIAG_WARN
-            message = self._last_reason or (f"{c['gaps']} gap(s) bridged" if c["gaps"]
-                                             else "bad samples")
+        level, message = input_status(c, self._counts_at_diag, stale, self._last_reason,
+                                      self.frame_id or FRAME_BODY)
+        self._counts_at_diag = dict(c)
+        self._last_reason = ""     # the detail belongs to this period's report only
         input_values = {
             "input": self.input_kind, "rate_hz": rate,
             "nominal_rate_hz": (1.0 / self.core.dt_s) if self.core.dt_s else 0.0,
@@ -373,5 +429,7 @@ def main(args=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from kinetosis_ros.nodes.lifecycle import exit_node_process
+
+    exit_node_process(main())
 

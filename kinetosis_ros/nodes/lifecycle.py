@@ -2,11 +2,14 @@
 
 Every node's ``main()`` is ``run_node(NodeClass, args, stop=..., drain=...)``:
 
-1. ``rclpy.init`` without rclpy's signal handlers: SIGINT/SIGTERM set a flag
-   (:class:`StopFlag`) instead of tearing the context down, so that a node can still publish
-   and write in its drain;
-2. the node is built (bad parameters, :class:`~kinetosis_ros.errors.InputError`: exit code 2,
-   the message on stderr);
+1. SIGINT/SIGTERM become a stop request
+   (:class:`~kinetosis_ros.nodes.signals.StopSignals`, installed before ``rclpy.init``, which
+   runs without rclpy's own handlers): rclpy's handler shut the context down under the
+   callbacks' feet ("Failed to publish: publisher's context is invalid", "Failed to wait for
+   all acknowledgements", issue 14); a signal during start-up (imports, numba compiling,
+   building the node) ends the process at once with 0;
+2. the node is built (bad parameters, :class:`~kinetosis_ros.errors.InputError` or rclpy's
+   parameter errors: exit code 2, the message on stderr, no traceback);
 3. it is spun by :func:`make_executor`'s choice for its ``executor_kind`` attribute (its
    ``executor`` parameter; default single-threaded) until a signal, the context shutting
    down, or ``stop(node)`` -- the node's own end (plant_sim: the simulated duration reached;
@@ -15,12 +18,14 @@ Every node's ``main()`` is ``run_node(NodeClass, args, stop=..., drain=...)``:
    last batch, the recorder spins until its queues are quiet, plant_sim and bag_player wait
    for their reliable subscribers' acknowledgements); a second signal cuts it short
    (``lifecycle.interrupted``);
-5. ``node.close()`` if it has one, ``destroy_node``, ``rclpy.try_shutdown``; the exit code is
-   ``node.exit_code`` (default 0).
+5. ``node.close()`` if it has one, ``destroy_node``, ``rclpy.try_shutdown``, the DDS
+   participant released at once (peers see the node leave); the exit code is
+   ``node.exit_code`` (default 0).  A node process then ends through
+   :func:`exit_node_process`, without the interpreter's finalisation (1-1.5 s on a loaded
+   2-core machine), so that every node stops within 2 s of SIGINT/SIGTERM.
 """
 from __future__ import annotations
 
-import signal
 import sys
 import time
 
@@ -58,22 +63,6 @@ def make_executor(node, kind="single_threaded"):
     return SingleThreadedExecutor(context=node.context), "single_threaded"
 
 
-class StopFlag:
-    """SIGINT/SIGTERM set a flag instead of raising, so that a node drains before it exits."""
-
-    def __init__(self):
-        self.stopped = False
-        self.signum = None
-        self.count = 0          # a second signal means "stop now"
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handler)
-
-    def _handler(self, signum, frame):
-        self.stopped = True
-        self.signum = signum
-        self.count += 1
-
-
 class Lifecycle:
     """What a drain hook gets: the node's executor and the signal state."""
 
@@ -85,7 +74,12 @@ class Lifecycle:
     def __init__(self, node, executor, flag=None):
         self.node = node
         self.executor = executor
-        self.flag = flag
+        self.flag = flag        # StopSignals
+
+    @property
+    def stopped_at(self):
+        """time.monotonic() of the first SIGINT/SIGTERM (None without one)."""
+        return self.flag.stopped_at if self.flag is not None else None
 
     @property
     def interrupted(self):
@@ -138,15 +132,21 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
         Runs after spinning stopped, before shutdown, with the context still up.
     """
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args if args is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
-    flag = StopFlag()
+    from kinetosis_ros.nodes.signals import StopRequest, StopSignals
+
+    flag = StopSignals.install()
     node = None
     code = 0
     try:
+        if flag.stopped:            # a signal came during the imports
+            return 0
+        flag.starting = True        # a signal from here to the first spin ends start-up
+        rclpy.init(args=args if args is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
         node = node_class()
         executor, name = make_executor(node, getattr(node, "executor_kind", None)
                                        or "single_threaded")
@@ -154,6 +154,7 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
             node.get_logger().info(f"spinning with the {name} executor")
         executor.add_node(node)
         lifecycle = Lifecycle(node, executor, flag)
+        flag.starting = False
         try:
             lifecycle.spin_until(lambda: stop is not None and stop(node))
             if drain is not None:
@@ -162,16 +163,69 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
             executor.remove_node(node)
             executor.shutdown()
         code = int(getattr(node, "exit_code", 0) or 0)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (StopRequest, KeyboardInterrupt, ExternalShutdownException):
         pass
-    except InputError as exc:
+    except (InputError, ParameterException) as exc:
         print(f"{node_class.__name__}: error: {exc}", file=sys.stderr)
         code = 2
     finally:
-        if node is not None:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        flag.starting = False
+        try:
+            if node is not None:
+                close = getattr(node, "close", None)
+                if close is not None:
+                    close()
+                node.destroy_node()
+        finally:
+            node = None
+            rclpy.try_shutdown()
+            _release_context()
+            flag.restore()
     return code
+
+
+def wait_for_acks(publishers, timeout_s):
+    """Wait until every reliable subscriber acknowledged what ``publishers`` sent, at most
+    ``timeout_s`` for all of them together (a subscriber that is itself stopping never
+    acknowledges: the waits must not add up per publisher).  True when all acknowledged."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    done = True
+    for pub in publishers:
+        if pub is None:
+            continue
+        left = max(0.0, deadline - time.monotonic())
+        done = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and done
+    return done
+
+
+def _release_context():
+    """Destroy the default context now (its DDS participant leaves the graph at once, peers
+    see it go) instead of at interpreter exit."""
+    import gc
+
+    from rclpy.utilities import get_default_context
+
+    gc.collect()        # the node's handles: the context is destroyed when they are gone
+    get_default_context().destroy()
+
+
+def exit_node_process(code):
+    """End a node process with ``code`` once :func:`run_node` has returned.
+
+    Everything is closed by then (bag, DDS participant); what is left is the interpreter's
+    finalisation of numpy, scipy, numba and the middleware's libraries, which on a loaded
+    2-core machine takes 1-1.5 s and would make a clean SIGINT/SIGTERM stop miss its 2 s
+    (issue 14).  Logging and the standard streams are flushed first.
+    """
+    import logging
+    import os
+
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(int(code))

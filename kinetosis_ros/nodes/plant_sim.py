@@ -26,23 +26,26 @@ same realisation per seed as ``kinetosis study`` draws
 """
 from __future__ import annotations
 
-import sys
-import time
+from kinetosis_ros.nodes.signals import startup_guard
 
-import numpy as np
-from rclpy.node import Node
+with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
+    import sys
+    import time
 
-from kinetosis_ros.contract import (CONTROL_NAMES, FRAME_BODY, FRAME_WORLD, STANDARD_GRAVITY_MPS2,
-                                    TOPIC_ACCEL, TOPIC_CLOCK, TOPIC_CONTROLS, TOPIC_IMU,
-                                    TOPIC_ODOM, TURBULENCE_LEVELS)
-from kinetosis_ros.errors import InputError
-from kinetosis_ros.flight.sampled import HoverSimulation
-from kinetosis_ros.models.frames import (imu_from_body_state_scalar,
-                                         quaternion_enu_flu_from_euler_scalar,
-                                         rotation_enu_flu_scalar)
-from kinetosis_ros.nodes.lifecycle import run_node
-from kinetosis_ros.nodes.parameters import declare
-from kinetosis_ros.nodes.qos import reliable_qos
+    import numpy as np
+    from rclpy.node import Node
+
+    from kinetosis_ros.contract import (CONTROL_NAMES, FRAME_BODY, FRAME_WORLD, STANDARD_GRAVITY_MPS2,
+                                        TOPIC_ACCEL, TOPIC_CLOCK, TOPIC_CONTROLS, TOPIC_IMU,
+                                        TOPIC_ODOM, TURBULENCE_LEVELS)
+    from kinetosis_ros.errors import InputError
+    from kinetosis_ros.flight.sampled import HoverSimulation
+    from kinetosis_ros.models.frames import (imu_from_body_state_scalar,
+                                             quaternion_enu_flu_from_euler_scalar,
+                                             rotation_enu_flu_scalar)
+    from kinetosis_ros.nodes.lifecycle import run_node
+    from kinetosis_ros.nodes.parameters import declare
+    from kinetosis_ros.nodes.qos import reliable_qos
 
 
 def _parse_wait(entries):
@@ -94,6 +97,16 @@ class PlantSim(Node):
         self.lockstep_timeout_s = declare(self, "lockstep_timeout_s", 30.0, "lock-step: give "
                                           "up when a control input is this late (wall s)",
                                           low=0.1, high=3600.0)
+        self.resend_after_s = declare(self, "resend_after_s", 5.0, "lock-step: send the "
+                                      "odometry of a sample again after this long without its "
+                                      "control input (a restarted controller answers it)",
+                                      low=0.1, high=3600.0)
+        self.controls_timeout_s = declare(self, "controls_timeout_s", 0.5, "real time: no "
+                                          "control input for this long (wall s) -> neutral "
+                                          "controls (the trim) until it comes back",
+                                          low=0.01, high=3600.0)
+        self._last_controls_wall = None
+        self.interrupted_by = None      # the signal that cut a run with a duration short
         if self.turbulence not in TURBULENCE_LEVELS:
             raise InputError(f"turbulence {self.turbulence!r}: use {TURBULENCE_LEVELS}")
         if len(x0) != 9 or not np.all(np.isfinite(x0)):
@@ -185,8 +198,16 @@ class PlantSim(Node):
 
     @property
     def exit_code(self):
-        """1 when the simulation failed (diverged, lock-step input missing), else 0."""
-        return 1 if self.failed else 0
+        """1 when the simulation failed (diverged, lock-step input missing); 128 + signal
+        (130 SIGINT, 143 SIGTERM, the shell's convention) when a run with a duration was
+        interrupted before its end, so that a supervisor (``kinetosis graph``) tells a
+        cut-short run from a complete one; else 0 (also when a run without duration is
+        stopped)."""
+        if self.failed:
+            return 1
+        if self.interrupted_by is not None:
+            return 128 + int(self.interrupted_by)
+        return 0
 
     def stamp_ns(self, k):
         return self.t0_ns + k * self.dt_ns
@@ -198,8 +219,17 @@ class PlantSim(Node):
         t_ns = self.get_clock().now().nanoseconds
         if self.t0_ns is None:
             self.t0_ns = t_ns
+        if self._controls_stale() and self.u.any():
+            # The controller is gone: fly the trim rather than its last answer for ever.
+            self.get_logger().error(f"no control input for {self.controls_timeout_s:g} s: "
+                                    "neutral controls")
+            self.u = np.zeros(4)
         self.publish_state(t_ns)
         self.publish_motion_and_advance(t_ns)
+
+    def _controls_stale(self):
+        return self._last_controls_wall is not None and \
+            time.monotonic() - self._last_controls_wall > self.controls_timeout_s
 
     # -- lock-step ----------------------------------------------------------------------------
     def on_start_timer(self):
@@ -228,6 +258,7 @@ class PlantSim(Node):
         self.pub_clock.publish(self._msg_clock)
         self.publish_state(t_ns)
         self._waiting_since = time.monotonic()
+        self._resent_after = 0.0
         if self._watchdog is None:
             self._watchdog = self.create_timer(1.0, self.on_watchdog)
 
@@ -236,7 +267,16 @@ class PlantSim(Node):
     def on_watchdog(self):
         if self.done or self._waiting_since is None:
             return
-        if time.monotonic() - self._waiting_since > self.lockstep_timeout_s:
+        waited = time.monotonic() - self._waiting_since
+        if waited > self._resent_after + self.resend_after_s:
+            # A controller restarted since odometry k went out never saw it (volatile QoS):
+            # send sample k again so that the loop recovers.
+            self._resent_after += self.resend_after_s
+            self.get_logger().warning(f"no control input for sample {self.k} after "
+                                      f"{waited:.1f} s: odometry sent again")
+            self.pub_clock.publish(self._msg_clock)
+            self.pub_odom.publish(self._msg_odom)
+        if waited > self.lockstep_timeout_s:
             self.fail(f"no control input for sample {self.k} (t = {self.stamp_ns(self.k) * 1e-9:.3f}"
                       f" s) within {self.lockstep_timeout_s:g} s: is acah_controller running?")
 
@@ -254,6 +294,9 @@ class PlantSim(Node):
             return
         if not self.lockstep:
             self.u = u
+            if self._last_controls_wall is None or self._controls_stale():
+                self.get_logger().info("control input active")
+            self._last_controls_wall = time.monotonic()
             return
         if self.done or self.t0_ns is None or stamp != self.stamp_ns(self.k):
             return  # a stale or foreign input: lock-step only takes the one for sample k
@@ -274,18 +317,24 @@ class PlantSim(Node):
         self.done = True
 
     def wait_delivered(self, timeout_s=5.0):
-        """Before exiting: let reliable subscribers acknowledge the last samples."""
-        from rclpy.duration import Duration
+        """Before exiting: let reliable subscribers acknowledge the last samples (at most
+        ``timeout_s`` in all)."""
+        from kinetosis_ros.nodes.lifecycle import wait_for_acks
 
-        for pub in self.publishers_by_topic.values():
-            pub.wait_for_all_acked(Duration(seconds=timeout_s))
+        wait_for_acks(self.publishers_by_topic.values(), timeout_s)
 
 
 def wait_delivered_when_done(node, lifecycle):
     """Drain: once the duration is reached, the last samples reach the reliable subscribers
-    before the publishers go away (not after Ctrl-C: then nobody waits for them)."""
+    before the publishers go away (not after Ctrl-C: then nobody waits for them).  A run with
+    a duration stopped by a signal before its end says so (exit code 128 + signal)."""
     if node.done:
         node.wait_delivered()
+    elif lifecycle.signalled and node.n_samples:
+        node.interrupted_by = lifecycle.flag.signum
+        node.get_logger().warning(
+            f"interrupted at sample {node.k} of {node.n_samples} "
+            f"(t = {node.k * node.dt_s:.3f} s of {node.duration_s:g} s)")
 
 
 def main(args=None):
@@ -293,4 +342,6 @@ def main(args=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from kinetosis_ros.nodes.lifecycle import exit_node_process
+
+    exit_node_process(main())

@@ -8,28 +8,33 @@ Crash safety: the pending MCAP chunk is closed and the file flushed every ``flus
 seconds (wall clock) and whenever it exceeds ``chunk_bytes``, so a killed recorder (SIGKILL,
 power loss) leaves a file whose complete chunks hold everything up to the last flush;
 ``recorder --repair DIR`` (:func:`kinetosis_ros.io.recording.repair_bag`) rebuilds the summary
-and metadata.yaml from the readable records.  Ctrl-C and SIGTERM drain the subscription queues
-and close the bag cleanly.
+and metadata.yaml from the readable records.  Every callback takes the whole queue of its topic,
+so the recorder stays up with the live stream on a loaded machine.  Ctrl-C and SIGTERM write
+what DDS delivered before the signal (at most :data:`DRAIN_MAX_S`) and close the bag cleanly,
+within 2 s; a second signal closes it at once.
 
 Parameters: see :class:`Recorder` and docs/ros.md.
 """
 from __future__ import annotations
 
-import argparse
-import json
-import re
-import sys
-import time
+from kinetosis_ros.nodes.signals import startup_guard
 
-from rclpy.node import Node
+with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
+    import argparse
+    import json
+    import re
+    import sys
+    import time
 
-from kinetosis_ros.errors import InputError
-from kinetosis_ros.io.cdr import cdr_header_stamp_ns
-from kinetosis_ros.io.recording import BagWriter, repair_bag, rosbags_qos
-from kinetosis_ros.io.ros_messages import message_class
-from kinetosis_ros.nodes.lifecycle import run_node
-from kinetosis_ros.nodes.parameters import declare
-from kinetosis_ros.nodes.qos import reliable_qos, sensor_qos
+    from rclpy.node import Node
+
+    from kinetosis_ros.errors import InputError
+    from kinetosis_ros.io.cdr import cdr_header_stamp_ns
+    from kinetosis_ros.io.recording import BagWriter, repair_bag, rosbags_qos
+    from kinetosis_ros.io.ros_messages import message_class
+    from kinetosis_ros.nodes.lifecycle import run_node
+    from kinetosis_ros.nodes.parameters import declare
+    from kinetosis_ros.nodes.qos import reliable_qos, sensor_qos
 
 DEFAULT_EXCLUDE = r"^/(rosout|parameter_events)$"
 
@@ -85,7 +90,7 @@ class Recorder(Node):
                              low=1, high=100000)
         discovery = declare(self, "discovery_period_s", 0.5,
                             "seconds between topic discovery scans", low=0.01, high=60.0)
-        flush = declare(self, "flush_period_s", 0.5,
+        self.flush_period_s = flush = declare(self, "flush_period_s", 0.5,
                         "seconds between chunk flushes (data at risk on a kill)",
                         low=0.01, high=60.0)
         chunk = declare(self, "chunk_bytes", 256 * 1024, "MCAP chunk size (bytes)",
@@ -100,6 +105,7 @@ class Recorder(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(discovery, self.on_discovery_timer, clock=steady)
         self.create_timer(flush, self.on_flush_timer, clock=steady)
+        self._next_flush = time.monotonic() + flush
         self.on_discovery_timer()
         self.get_logger().info(f"recording to {self.output}")
 
@@ -143,6 +149,42 @@ class Recorder(Node):
             self._subscribe(topic, types[0], reliable)
 
     def on_message(self, topic, data):
+        """One message from the executor, then every message already queued on that topic.
+
+        Taking the queue in one go is what keeps the recorder up with the live stream: rclpy's
+        executor takes one message per subscription per wait cycle and rebuilds its wait set
+        each time (~0.1 ms of Python), so a topic that arrives in a burst (the estimator
+        catching up after a stall) drained at ~1000 messages/s while the steady topics looked
+        current, and a SIGKILL lost the seconds still in the DDS queue (issue 14: 1111 of a
+        3000-message burst on disk 1 s later).  Here that cost is paid once per batch.
+        """
+        self._write(topic, data)
+        self._take_queued(topic)
+        if time.monotonic() >= self._next_flush:
+            self.on_flush_timer()
+
+    def _take_queued(self, topic, received_before_ns=None, limit=100_000):
+        """Write what the subscription of ``topic`` has queued (at most ``limit`` messages);
+        with ``received_before_ns``, stop after the first one received later (system clock).
+        Returns the number written."""
+        sub = self.subscriptions_by_topic.get(topic)
+        if sub is None:
+            return 0
+        n = 0
+        with sub.handle:
+            while n < limit:
+                taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    break
+                data, info = taken
+                self._write(topic, data)
+                n += 1
+                if received_before_ns is not None and \
+                        info.get("received_timestamp", 0) > received_before_ns:
+                    break
+        return n
+
+    def _write(self, topic, data):
         if topic in self._pending_topics:
             self.bag.add_topic(topic, *self._pending_topics.pop(topic))
         t_ns = None
@@ -154,6 +196,19 @@ class Recorder(Node):
 
     def on_flush_timer(self):
         self.bag.flush()
+        self._next_flush = time.monotonic() + self.flush_period_s
+
+    def drain_delivered(self, received_before_ns, deadline):
+        """Write what DDS delivered before ``received_before_ns`` (system clock, ns): each
+        topic's queue up to its first later message, until ``deadline`` (monotonic s).
+
+        Publishers may still be running: what arrives after the stop request is not waited
+        for, so the stop takes as long as the queues, not the publishers (the recorder used
+        to drain "until quiet" for up to 5 s while it kept recording, issue 14)."""
+        for topic in list(self.subscriptions_by_topic):
+            while time.monotonic() < deadline:
+                if self._take_queued(topic, received_before_ns, limit=1000) < 1000:
+                    break
 
     def close(self):
         self.bag.close()
@@ -163,12 +218,19 @@ class Recorder(Node):
 
 
 
-def drain_queues(node, lifecycle):
-    """After Ctrl-C / SIGTERM: what DDS already delivered to our readers still goes into the
-    bag; ends when the counts are quiet for 0.5 s, after 5 s (publishers may still be running)
-    or at a second signal, so that the bag is always closed before a supervisor escalates to
-    SIGKILL."""
-    lifecycle.spin_until_quiet(lambda: sum(node.bag.counts.values()))
+DRAIN_MAX_S = 1.0
+"""Longest drain after SIGINT/SIGTERM: the recorder stops (bag closed) well within 2 s."""
+
+
+def drain_delivered(node, lifecycle):
+    """After Ctrl-C / SIGTERM: write what DDS delivered before the signal (at most
+    :data:`DRAIN_MAX_S`), then run_node closes the bag; a second signal skips it."""
+    if lifecycle.interrupted:
+        return
+    stopped_at = lifecycle.stopped_at
+    received_before_ns = time.time_ns() - (int((time.monotonic() - stopped_at) * 1e9)
+                                           if stopped_at is not None else 0)
+    node.drain_delivered(received_before_ns, time.monotonic() + DRAIN_MAX_S)
 
 
 def main(args=None):
@@ -176,7 +238,7 @@ def main(args=None):
     argv = list(sys.argv[1:] if args is None else args)
     if argv and argv[0] == "--repair":
         return repair_main(argv)
-    return run_node(Recorder, [sys.argv[0], *argv], drain=drain_queues)
+    return run_node(Recorder, [sys.argv[0], *argv], drain=drain_delivered)
 
 
 def repair_main(argv):
@@ -205,4 +267,6 @@ def repair_main(argv):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from kinetosis_ros.nodes.lifecycle import exit_node_process
+
+    exit_node_process(main())

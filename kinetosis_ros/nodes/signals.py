@@ -1,0 +1,95 @@
+"""SIGINT and SIGTERM for node processes: a stop request, never a half-dead context.
+
+Kept free of heavy imports (only the standard library), so that a node process installs it
+before numpy, scipy and rclpy load: on a loaded machine the estimator's imports alone take
+seconds, and a Ctrl-C among them must end the process cleanly too (issue 14).
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import time
+
+
+class StopRequest(BaseException):
+    """Raised by :class:`StopSignals` when SIGINT/SIGTERM arrive while a node is starting.
+
+    A ``BaseException`` like ``KeyboardInterrupt``, so that start-up code does not swallow it.
+    """
+
+
+class StopSignals:
+    """SIGINT and SIGTERM as a stop request, instead of rclpy's shutdown of the context.
+
+    rclpy's own handler shuts the context down at the signal, under the callbacks' feet: a
+    callback that publishes at that moment fails ("publisher's context is invalid"), and so
+    does a drain after the spin (acknowledgement waits, last outputs).  Here a signal only
+    sets :attr:`stopped`; the node's loop sees it, drains while the context is still valid,
+    and ``run_node`` shuts down afterwards.  While the process is still starting
+    (:attr:`starting`: imports, numba compiling its kernels, building the node), the signal
+    raises :class:`StopRequest` so that start-up ends at once.  A second signal means "stop
+    now": drains look at :attr:`urgent`.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    current = None
+    """The process's instance (one per process: signal handlers are process-wide)."""
+
+    def __init__(self):
+        self.stopped = False
+        self.signum = None
+        self.count = 0
+        self.starting = True
+        self.stopped_at = None          # time.monotonic() of the first signal
+        self._previous = {sig: signal.signal(sig, self._handler) for sig in self.SIGNALS}
+        StopSignals.current = self
+
+    @classmethod
+    def install(cls):
+        """The process's instance, created (handlers installed) on first use."""
+        return cls.current if cls.current is not None else cls()
+
+    def _handler(self, signum, frame):
+        self.count += 1
+        if not self.stopped:
+            self.stopped, self.signum, self.stopped_at = True, signum, time.monotonic()
+        if self.starting:
+            self.starting = False        # raise once; the cleanup after it runs undisturbed
+            raise StopRequest(signal.Signals(signum).name)
+
+    @property
+    def urgent(self):
+        return self.count >= 2
+
+    def __call__(self):
+        """The stop predicate: True once SIGINT or SIGTERM arrived."""
+        return self.stopped
+
+    def restore(self):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        if StopSignals.current is self:
+            StopSignals.current = None
+
+
+@contextlib.contextmanager
+def startup_guard(module_name):
+    """Around a node module's imports: when it runs as the process's ``__main__``, SIGINT or
+    SIGTERM during them exit with code 0 at once (no KeyboardInterrupt traceback, no
+    "terminated" status); imported as a library, it does nothing.  Console scripts generated
+    by pip or colcon import the module before any of this runs: ``python -m`` and the
+    ``lib/kinetosis_ros`` wrappers (``ros2 run``) are guarded."""
+    if module_name != "__main__":
+        yield
+        return
+    StopSignals.install()
+    try:
+        yield
+    except StopRequest:
+        # Nothing is open yet (no DDS participant, no file): skip the interpreter's slow
+        # finalisation of half-imported numpy/scipy, as run_node's processes do.
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        os._exit(0)
