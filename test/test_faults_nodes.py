@@ -228,11 +228,6 @@ def assert_clean_log(proc):
         assert bad not in log, f"{proc.name}: {bad!r} in its log:\n{proc.tail(30)}"
 
 
-def orphans(marker):
-    out = subprocess.run(["pgrep", "-f", marker], capture_output=True, text=True)
-    return out.stdout.split()
-
-
 def processes_on_domain(domain):
     """pids of this user's processes whose environment has ROS_DOMAIN_ID=domain (orphans)."""
     found = []
@@ -573,9 +568,14 @@ def test_interrupted_plant_exit_code_and_graph_names_it(tmp_path):
             pids = []
             while not pids and time.monotonic() < deadline and proc.poll() is None:
                 time.sleep(0.5)
-                pids = orphans(f"kinetosis_ros.nodes.plant_sim.*duration_s:=600")
+                pids = [pid for pid in processes_on_domain(domain)    # ours only
+                        if b"kinetosis_ros.nodes.plant_sim" in
+                        Path(f"/proc/{pid}/cmdline").read_bytes()]
             assert pids, "plant_sim never started"
-            time.sleep(3.0)
+            plant_log = tmp_path / "logs" / "plant_sim.log"
+            while "loop starts" not in plant_log.read_text() and time.monotonic() < deadline:
+                time.sleep(0.2)     # mid-run, not during its start-up (that ends with 0)
+            time.sleep(2.0)
             t_signal = time.monotonic()
             os.killpg(int(pids[0]), signal.SIGINT)
             out, err = proc.communicate(timeout=60)

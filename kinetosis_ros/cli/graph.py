@@ -309,7 +309,12 @@ def run_graph(args, bag, log_dir):
                 watcher.spin_for(0.1)
         live["caught_up"] = watcher.estimator_caught_up()
         if not live["caught_up"] and live["plant_exit"] == 0:
-            live["failure"] = "the estimator did not answer the last IMU sample within 30 s"
+            n_expected = expected_samples(args)
+            live["failure"] = (
+                "the estimator did not answer the last IMU sample within 30 s"
+                if watcher.n_imu >= n_expected else
+                f"plant_sim ended (exit 0) after {watcher.n_imu} of {n_expected} IMU samples "
+                "(stopped during its start-up?)")
             say(live["failure"])
         live["imu_seen"] = watcher.n_imu
         if watcher.n_imu > 1:  # wall time from the first to the last sample of the loop

@@ -117,6 +117,20 @@ class Lifecycle:
                 last, quiet_since = now, time.monotonic()
 
 
+def spin(node, executor):
+    """Spin ``node`` until its context shuts down (rclpy's default signal handling: for
+    harnesses that are not nodes of the package, e.g. bench/dds_procs.py's listener), in the
+    short waits of :class:`Lifecycle`."""
+    import rclpy
+
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=Lifecycle.SPIN_TIMEOUT_S)
+    finally:
+        executor.remove_node(node)
+
+
 def run_node(node_class, args=None, *, stop=None, drain=None):
     """``main()`` body of every node (see the module docstring); returns the exit code.
 
