@@ -195,8 +195,13 @@ class _Watcher:
         from kinetosis_ros.io.ros_messages import message_class
         from kinetosis_ros.nodes.qos import reliable_qos
 
+        from rclpy.signals import SignalHandlerOptions
+
         self.context = Context()
-        rclpy.init(context=self.context)
+        # Without rclpy's handlers: Ctrl-C is Python's KeyboardInterrupt here, which stops the
+        # nodes and exits 130.  rclpy's handler only shut this context down, the spin returned
+        # quietly and the run went on to fail (exit 1) instead.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node("kinetosis_graph", context=self.context)
         self.last_imu_ns = None
         self.n_imu = 0
