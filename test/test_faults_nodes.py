@@ -94,6 +94,7 @@ class Graph:
 
         params = node_params(self.args, "recorder", bag)
         params["flush_period_s"] = FLUSH_PERIOD_S
+        params["drain_max_s"] = 1.0     # the node's default, not the graph's "write it all"
         return self.start("recorder", params, log_name=name)
 
     def close(self):

@@ -53,6 +53,8 @@ def _fmss_topic(model):
 
 MAX_QOS_DEPTH = 100_000
 """Upper limit of the nodes' ``qos_depth`` parameter."""
+RECORDER_DRAIN_S = 30.0
+"""The recorder's ``drain_max_s`` in the graph: everything it was sent goes into the bag."""
 
 def register(subparsers):
     p = subparsers.add_parser(
@@ -157,7 +159,11 @@ def node_params(args, name, bag):
     depth = min(MAX_QOS_DEPTH, max(1000, int(args.duration * args.rate) + 100)) \
         if args.lockstep else 1000
     if name == "recorder":
+        # drain_max_s: the graph stops the recorder once the run is complete and wants every
+        # message, also when the recorder is seconds behind (a 1 h lock-step soak was: with the
+        # default 1 s drain, its last 2.7 s of estimator and controller outputs were cut).
         return {**common, "output": str(bag), "stamp_source": "header", "qos_depth": depth,
+                "drain_max_s": RECORDER_DRAIN_S,
                 "compression": "zstd" if args.compress else "none",
                 "topic_types": [f"{t}={m}" for t, m in GRAPH_TOPICS.items()]}
     if name == "kinetosis_estimator":
@@ -349,7 +355,8 @@ def plant_failure(code):
 
 def stop_graph(procs, timeout=5.0):
     """Stop the sources together, then the recorder (it writes what they sent and closes the
-    bag); ``{name: exit code}`` of those that were still running."""
+    bag, given up to :data:`RECORDER_DRAIN_S` before SIGTERM); ``{name: exit code}`` of those
+    that were still running."""
     from kinetosis_ros.processes import stop_processes
 
     codes = {}
@@ -357,7 +364,7 @@ def stop_graph(procs, timeout=5.0):
         codes.update(stop_processes([p for n, p in procs.items() if n != "recorder"], timeout))
     finally:
         if "recorder" in procs:
-            codes.update(stop_processes([procs["recorder"]], timeout))
+            codes.update(stop_processes([procs["recorder"]], RECORDER_DRAIN_S + timeout))
     return codes
 
 

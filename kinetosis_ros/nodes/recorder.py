@@ -93,6 +93,10 @@ class Recorder(Node):
         self.flush_period_s = flush = declare(self, "flush_period_s", 0.5,
                         "seconds between chunk flushes (data at risk on a kill)",
                         low=0.01, high=60.0)
+        self.drain_max_s = declare(self, "drain_max_s", DRAIN_MAX_S, "after SIGINT/SIGTERM, "
+                                   "write what was delivered before it for at most this long, s "
+                                   "(a supervisor that stops a finished run and wants every "
+                                   "message sets it longer)", low=0.0, high=3600.0)
         chunk = declare(self, "chunk_bytes", 256 * 1024, "MCAP chunk size (bytes)",
                         low=1024, high=64 * 1024 * 1024)
         compression = declare(self, "compression", "none", "MCAP chunk compression: none | zstd")
@@ -205,10 +209,12 @@ class Recorder(Node):
         Publishers may still be running: what arrives after the stop request is not waited
         for, so the stop takes as long as the queues, not the publishers (the recorder used
         to drain "until quiet" for up to 5 s while it kept recording, issue 14)."""
-        for topic in list(self.subscriptions_by_topic):
-            while time.monotonic() < deadline:
-                if self._take_queued(topic, received_before_ns, limit=1000) < 1000:
-                    break
+        # Round robin over the topics, so that a drain cut by its deadline loses the newest
+        # messages of every topic, not whole topics.
+        pending = list(self.subscriptions_by_topic)
+        while pending and time.monotonic() < deadline:
+            pending = [t for t in pending
+                       if self._take_queued(t, received_before_ns, limit=200) == 200]
 
     def close(self):
         self.bag.close()
@@ -219,7 +225,8 @@ class Recorder(Node):
 
 
 DRAIN_MAX_S = 1.0
-"""Longest drain after SIGINT/SIGTERM: the recorder stops (bag closed) well within 2 s."""
+"""Default longest drain after SIGINT/SIGTERM (parameter ``drain_max_s``): the recorder stops
+(bag closed) well within 2 s."""
 
 
 def drain_delivered(node, lifecycle):
@@ -230,7 +237,7 @@ def drain_delivered(node, lifecycle):
     stopped_at = lifecycle.stopped_at
     received_before_ns = time.time_ns() - (int((time.monotonic() - stopped_at) * 1e9)
                                            if stopped_at is not None else 0)
-    node.drain_delivered(received_before_ns, time.monotonic() + DRAIN_MAX_S)
+    node.drain_delivered(received_before_ns, time.monotonic() + node.drain_max_s)
 
 
 def main(args=None):
