@@ -146,6 +146,8 @@ def simulate_finite(model, inputs, dt, state=None, max_restarts=3):
     from kinetosis_ros.models.svc_nonlinear import SVCResult
 
     result = model.simulate(inputs, dt, state)
+    if not hasattr(result, "fmss"):
+        return result, GuardReport([])  # IN1 (MSI, no FMSS): not guarded yet
     bad = first_nonfinite(result.conflict_head, result.fmss)
     if bad is None:
         return result, GuardReport([])
