@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, matplotlib_pyplot, progress
+from kinetosis_ros.cli.common import emit_json, progress
 from kinetosis_ros.contract import AXES, PRESET_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight.acah import ADS33_LIMITS, UnmodelledDynamics, sensitivity_db
@@ -233,29 +233,28 @@ def cmd_design(args):
 
 def plot_sensitivity(path, designs, axes=("pitch", "roll")):
     """|S| of the given designs per axis, with the -3 dB line and the kinetosis peaks (Fig. 8/11)."""
+    from kinetosis_ros.cli import figures
     from kinetosis_ros.flight.design import new_drb_targets
 
-    plt = matplotlib_pyplot()
     peaks, _ = new_drb_targets()
     w = np.logspace(-2, 2.5, 800)
-    fig, panels = plt.subplots(1, len(axes), figsize=(6 * len(axes), 4.2), squeeze=False)
+    fig, panels = figures.new_figure("wide" if len(axes) > 1 else "single", 1, len(axes),
+                                     squeeze=False)
     for ax, axis in zip(panels[0], axes):
         for design in designs:
             g = design.gains[axis]
-            ax.semilogx(w, sensitivity_db(g, design.channel_poles(axis), w),
-                        label=f"{design.name} ({g.kind}, DRB {design.targets_rad_s[axis]:g} rad/s)")
-        ax.axhline(-3.0, color="k", lw=0.8, ls="--", label="-3 dB")
-        ax.axvline(peaks[axis], color="tab:purple", lw=1.2, label=f"kinetosis peak {peaks[axis]:.2f} rad/s")
+            ax.plot(w, sensitivity_db(g, design.channel_poles(axis), w),
+                    label=f"{design.name} ({g.kind}, DRB {design.targets_rad_s[axis]:g} rad/s)")
+        ax.axhline(-3.0, color="k", lw=0.8, ls="--", label="-3 dB (the DRB)")
+        ax.axvline(peaks[axis], color="tab:purple", lw=1.2,
+                   label=f"kinetosis peak {peaks[axis]:.2f} rad/s")
         ax.set_title(f"sensitivity |S|, {axis} (paper Fig. {8 if axis == 'pitch' else 11})")
         ax.set_xlabel("frequency (rad/s)")
         ax.set_ylabel("|S| (dB)")
         ax.set_ylim(-60, 10)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
+        figures.log_axis(ax, "x")
+        figures.legend(ax, loc="lower right")
+    figures.save(fig, path)
 
 # ---- study ---------------------------------------------------------------------------------
 
@@ -418,13 +417,14 @@ def turbulence_sensitivity(seeds, duration_s, dt_s):
 
 def plot_fmss_traces(path, run):
     """FMSS over the exposure, mean over seeds with the spread (Fig. 9); with IN1 run, its MSI
-    (%) in a second panel (issue 10)."""
-    plt = matplotlib_pyplot()
+    (%) in a second panel."""
+    from kinetosis_ros.cli import figures
+
     panels = [("FMSS (0-20)", run.fmss_trace, "paper's model", PAPER_FMSS_FINAL)]
     if run.msi_in1_trace is not None:
         panels.append(("IN1 MSI (%)", run.msi_in1_trace, "IN1", {}))
-    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 4.5 * len(panels)), squeeze=False,
-                             sharex=True)
+    fig, axes = figures.new_figure("single" if len(panels) == 1 else "tall", len(panels), 1,
+                                   squeeze=False, sharex=True)
     t_min = run.fmss_time / 60.0
     for ax, (ylabel, trace, model, paper) in zip(axes[:, 0], panels):
         for i, name in enumerate(run.names):
@@ -436,12 +436,12 @@ def plot_fmss_traces(path, run):
         ax.set_ylabel(ylabel)
         ax.set_title(f"{model}: simulated kinetosis severity, {len(run.seeds)} seeds"
                      + (" (paper Fig. 9)" if paper else ""))
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+        figures.legend(ax, loc="upper left")
     axes[-1, 0].set_xlabel("time (min)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.caption(fig, f"Lines: mean over the {len(run.seeds)} turbulence seeds (the same seeds "
+                    "for every design); shaded band: lowest to highest seed; final values in the "
+                    "legend.")
+    figures.save(fig, path)
 
 
 # ---- drb-sweep -----------------------------------------------------------------------------
@@ -489,27 +489,28 @@ def cmd_drb_sweep(args):
 
 def plot_drb_sweep(path, doc, slope=False):
     """Fig. 6/12 (final FMSS vs DRB) or Fig. 7/13 (dFMSS/dlog10 DRB)."""
-    plt = matplotlib_pyplot()
+    from kinetosis_ros.cli import figures
+
     axis = doc["axis"]
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = figures.new_figure("single")
     drbs = np.asarray(doc["drb_rad_s"])
     for c in doc["curves"]:
         y = np.asarray(c["dfmss_dlog10drb"] if slope else c["fmss_final_mean"])
-        ax.semilogx(drbs, y, "-o", ms=3,
-                    label=f"{c['other_axis']} DRB {c['other_drb_rad_s']:g} rad/s ({c['other_label']})")
+        ax.plot(drbs, y, "-o", ms=3,
+                label=f"{c['other_axis']} DRB {c['other_drb_rad_s']:g} rad/s ({c['other_label']})")
         tp = c["turning_point"]["turning_drb_rad_s"]
         if tp and not slope:
             ax.plot([tp], [np.interp(np.log10(tp), np.log10(drbs), y)], "kx")
+    figures.log_axis(ax, "x")
+    top = ax.get_ylim()[1]
     for name, value in doc["paper_drb_rad_s"].items():
         ax.axvline(value, color="0.5", ls=":", lw=1)
-        ax.text(value, ax.get_ylim()[1], f" {name}", fontsize=7, va="top", rotation=90)
+        ax.annotate(name, (value, top), xytext=(3, -3), textcoords="offset points", fontsize=7,
+                    va="top", rotation=90)
     fig_no = {("pitch", False): 6, ("pitch", True): 7, ("roll", False): 12, ("roll", True): 13}[(axis, slope)]
     ax.set_xlabel(f"{axis} DRB (rad/s)")
     ax.set_ylabel("dFMSS / dlog10(DRB)" if slope else "FMSS after exposure")
     ax.set_title(f"{'Change in FMSS' if slope else 'Final FMSS'} vs {axis} DRB (paper Fig. {fig_no})"
                  + ("" if slope else "; x = turning point"))
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.legend(ax)
+    figures.save(fig, path)

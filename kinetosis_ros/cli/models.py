@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, matplotlib_pyplot
+from kinetosis_ros.cli.common import emit_json
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.tables import read_csv_columns
 from kinetosis_ros.models import calibration
@@ -121,34 +121,39 @@ def cmd_linearize(args):
 
 def plot_bode(path, params=None):
     """Fig. 4 / Fig. 10: |dv_x / a_x|, |dv_x / theta| and |dv_y / a_y|, |dv_y / phi|."""
-    plt = matplotlib_pyplot()
+    from kinetosis_ros.cli import figures
+
     params = params or SVCParams()
     G = conflict_transfer_matrix(params)
     w = np.logspace(-2, 1.5, 400)
     resp = G(1j * w)
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    fig, axes = figures.new_figure("tall", 2, 2, sharex=True)
     cases = [(0, 0, 4, "x", "a_x", r"\theta"), (1, 1, 3, "y", "a_y", r"\phi")]
     drbs = new_drbs_rad_s(params)
     for col, (row, ia, iang, axis, aname, angname) in enumerate(cases):
-        for idx, label in ((ia, f"$\\Delta v_{axis}/{aname}$ (m/s² per m/s²)"),
-                           (iang, f"$\\Delta v_{axis}/{angname}$ (m/s² per rad)")):
+        phases = []
+        for idx, label, style in ((ia, f"$\\Delta v_{axis}/{aname}$ (m/s² per m/s²)", "-"),
+                                  (iang, f"$\\Delta v_{axis}/{angname}$ (m/s² per rad)", "--")):
             h = resp[row, idx]
-            axes[0, col].semilogx(w, 20 * np.log10(np.abs(h)), label=label)
-            axes[1, col].semilogx(w, np.degrees(np.unwrap(np.angle(h))), label=label)
+            axes[0, col].plot(w, 20 * np.log10(np.abs(h)), style, label=label)
+            phases.append(np.degrees(np.unwrap(np.angle(h))))
+            axes[1, col].plot(w, phases[-1], style, lw=2.2 if style == "-" else 1.4, label=label)
+        if np.allclose(phases[0], phases[1], atol=0.5):
+            axes[1, col].text(0.03, 0.06, "the two phases coincide", transform=axes[1, col].transAxes,
+                              fontsize=figures.FONT_SIZES["legend.fontsize"])
         peak = drbs["pitch" if axis == "x" else "roll"]
         for ax in axes[:, col]:
             ax.axvline(peak, color="k", ls=":", lw=1)
-            ax.grid(True, which="both", alpha=0.3)
+            figures.log_axis(ax, "x")
         axes[0, col].set_title(f"conflict {axis}: peak {peak:.2f} rad/s ({peak / 2 / np.pi:.3f} Hz)")
-        axes[0, col].legend(fontsize=8)
+        figures.legend(axes[0, col])
         axes[1, col].set_xlabel("frequency (rad/s)")
     axes[0, 0].set_ylabel("magnitude (dB)")
     axes[1, 0].set_ylabel("phase (deg)")
     fig.suptitle("Linearised kinetosis model, conflict transfer functions (paper Fig. 4 / Fig. 10)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
+    figures.caption(fig, "Dotted vertical line: the peak of the angle-to-conflict response, the new "
+                    "disturbance rejection bandwidth (DRB) of that axis. Paper-calibrated parameters.")
+    figures.save(fig, path)
 
 # ---- pitch-sweep ---------------------------------------------------------------------------
 
@@ -190,7 +195,7 @@ def cmd_pitch_sweep(args):
         doc.update(msi_in1_pct=result.msi_in1_pct, peak_hz_in1=result.peak_hz_in1)
     doc.update(amplitude_rad_s=args.amplitude, duration_s=args.duration, dt_s=args.dt)
     if args.plot:
-        plot_pitch_sweep(args.plot, result)
+        plot_pitch_sweep(args.plot, result, args.amplitude, args.duration)
         doc["plot"] = args.plot
     if args.json:
         emit_json(doc)
@@ -239,59 +244,64 @@ def cmd_vertical_sweep(args):
 
 def plot_vertical_sweep(path, result):
     """Final score against the frequency of a vertical oscillation, the two 6-DOF models."""
-    plt = matplotlib_pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    ax.axvspan(0.16, 0.2, color="0.88", label="classic peak 0.16-0.2 Hz")
+    from kinetosis_ros.cli import figures
+
+    fig, ax = figures.new_figure("single")
+    band = ax.axvspan(0.16, 0.2, color="0.88", label="classic peak 0.16-0.2 Hz")
     lines = []
     if "nonlinear" in result.scores:
-        lines += ax.semilogx(result.freq_hz, result.scores["nonlinear"], "-s", ms=3, color="tab:orange",
-                             label=f"paper's model, FMSS (peak {result.peak_hz['nonlinear']:.3f} Hz)")
+        lines += ax.plot(result.freq_hz, result.scores["nonlinear"], "-s", ms=3, color="tab:orange",
+                         label=f"paper's model, FMSS (peak {result.peak_hz['nonlinear']:.3f} Hz)")
         ax.set_ylabel("FMSS after exposure (0-20)")
+    ax2 = ax
     if "in1" in result.scores:
         ax2 = ax.twinx() if "nonlinear" in result.scores else ax
-        lines += ax2.semilogx(result.freq_hz, result.scores["in1"], "-o", ms=3, color="tab:blue",
-                              label=f"IN1, MSI % (peak {result.peak_hz['in1']:.3f} Hz)")
+        lines += ax2.plot(result.freq_hz, result.scores["in1"], "-o", ms=3, color="tab:blue",
+                          label=f"IN1, MSI % (peak {result.peak_hz['in1']:.3f} Hz)")
         ax2.set_ylabel("IN1 MSI after exposure (%)")
+    figures.log_axis(ax, "x")
     ax.set_xlabel("vertical oscillation frequency (Hz)")
     ax.set_title(f"Vertical oscillation, {result.amplitude_mps2:g} m/s² for "
                  f"{result.duration_s / 3600:.3g} h")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(handles=[ax.patches[0], *lines], fontsize=8, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.legend(ax2, handles=[band, *lines], loc="upper right")
+    figures.caption(fig, f"Each point: a vertical sine of amplitude {result.amplitude_mps2:g} m/s² "
+                    f"for {result.duration_s / 3600:.3g} h, score at the end of the exposure. Grey "
+                    "band: where the classic vertical-motion data put the most provocative "
+                    "frequency.")
+    figures.save(fig, path)
 
 
-def plot_pitch_sweep(path, result):
+def plot_pitch_sweep(path, result, amplitude_rad_s=None, duration_s=None):
     """Fig. 3: final FMSS against frequency, the paper's two models (and IN1's MSI on a second
     axis), kinetosis band shaded."""
-    plt = matplotlib_pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    ax.axvspan(0.1, 0.5, color="0.9", label="kinetosis band 0.1-0.5 Hz")
-    handles = [ax.patches[0]]
-    if np.isfinite(result.peak_hz_linear):
-        handles += ax.semilogx(result.freq_hz, result.fmss_linear, "-o", ms=3,
-                               label=f"linear (peak {result.peak_hz_linear:.3f} Hz)")
-        handles += ax.semilogx(result.freq_hz, result.fmss_nonlinear, "-s", ms=3,
-                               label=f"nonlinear (peak {result.peak_hz_nonlinear:.3f} Hz)")
-    if result.msi_in1_pct is not None:
-        ax_in1 = ax.twinx() if np.isfinite(result.peak_hz_linear) else ax
-        handles += ax_in1.semilogx(result.freq_hz, result.msi_in1_pct, "-^", ms=3, color="tab:green",
-                                   label=f"IN1, MSI % (peak {result.peak_hz_in1:.3f} Hz)")
-        ax_in1.set_ylabel("IN1 MSI after exposure (%)")
-    ax.axvspan(result.freq_hz[0], 0.1, color="tab:red", alpha=0.06)
-    ax.text(0.012, ax.get_ylim()[1] * 0.05, "pitch excursions > 0.6 rad:\noutside the linearisation",
-            fontsize=8, color="tab:red")
-    ax.set_xlabel("pitch-rate frequency (Hz)")
-    if np.isfinite(result.peak_hz_linear):
-        ax.set_ylabel("FMSS after exposure (0-20)")
-    ax.set_title("Sickness after pitch-rate sines (paper Fig. 3)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(handles=handles, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from kinetosis_ros.cli import figures
 
+    fig, ax = figures.new_figure("single")
+    handles = [ax.axvspan(0.1, 0.5, color="0.9", label="kinetosis band 0.1-0.5 Hz"),
+               ax.axvspan(result.freq_hz[0], 0.1, color="tab:red", alpha=0.06,
+                          label="pitch excursions > 0.6 rad (outside the linearisation)")]
+    paper_models = np.isfinite(result.peak_hz_linear)
+    if paper_models:
+        handles += ax.plot(result.freq_hz, result.fmss_linear, "-o", ms=3,
+                           label=f"linear (peak {result.peak_hz_linear:.3f} Hz; paper 0.18)")
+        handles += ax.plot(result.freq_hz, result.fmss_nonlinear, "-s", ms=3,
+                           label=f"nonlinear (peak {result.peak_hz_nonlinear:.3f} Hz; paper 0.165)")
+        ax.set_ylabel("FMSS after exposure (0-20)")
+    top = ax
+    if result.msi_in1_pct is not None:
+        top = ax.twinx() if paper_models else ax
+        handles += top.plot(result.freq_hz, result.msi_in1_pct, "-^", ms=3, color="tab:green",
+                            label=f"IN1, MSI % (peak {result.peak_hz_in1:.3f} Hz)")
+        top.set_ylabel("IN1 MSI after exposure (%)")
+    figures.log_axis(ax, "x")
+    ax.set_xlabel("pitch-rate frequency (Hz)")
+    ax.set_title("Sickness after pitch-rate sines (paper Fig. 3)")
+    figures.legend(top, handles=handles)
+    if amplitude_rad_s is not None and duration_s is not None:
+        figures.caption(fig, f"Each point: a pitch-rate sine of amplitude {amplitude_rad_s:g} rad/s "
+                        f"for {duration_s / 60:g} min, score at the end of the exposure; "
+                        "paper-calibrated parameters.")
+    figures.save(fig, path)
 
 # ---- msdv / bos-bles -----------------------------------------------------------------------
 
@@ -338,16 +348,16 @@ def cmd_bos_bles(args):
            "dt_s": series.dt_s, "resampled": series.resampled,
            "params": {"tau_s": params.tau_s, "K": params.K, **params.severity.to_dict()}}
     if getattr(args, "plot", None):
-        plt = matplotlib_pyplot()
-        fig, ax = plt.subplots(figsize=(8, 4))
+        from kinetosis_ros.cli import figures
+
+        fig, ax = figures.new_figure("single")
         ax.plot(series.t_s - series.t_s[0], res.msi_pct)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("MSI (%)")
         ax.set_title("Bos & Bles 1-D model")
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(args.plot, dpi=110)
-        plt.close(fig)
+        figures.caption(fig, f"{args.csv}: vertical acceleration, {doc['duration_s']:g} s; MSI = "
+                        "percentage of unadapted people who would vomit.")
+        figures.save(fig, args.plot)
         doc["plot"] = args.plot
     if args.json:
         emit_json(doc)

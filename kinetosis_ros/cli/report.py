@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, matplotlib_pyplot, progress
+from kinetosis_ros.cli.common import emit_json, progress
 from kinetosis_ros.errors import InputError
 
 QUICK = {"duration": 30.0, "seeds": 1, "sweep_seeds": 1, "fig3_points": 4, "fig3_dt": 0.05,
@@ -106,7 +106,7 @@ def build_report(outdir, settings):
     if settings["fig3_points"] < 10:
         freq = np.geomspace(0.05, 1.0, settings["fig3_points"])
     sweep3 = pitch_sweep(freq, 0.2, settings["fig3_duration"], settings["fig3_dt"])
-    plot_pitch_sweep(fig("fig03_pitch_rate_sweep.png"), sweep3)
+    plot_pitch_sweep(fig("fig03_pitch_rate_sweep.png"), sweep3, 0.2, settings["fig3_duration"])
     doc["fig3"] = {"peak_hz_linear": sweep3.peak_hz_linear, "peak_hz_nonlinear": sweep3.peak_hz_nonlinear,
                    "paper_peak_hz": {"linear": calibration.PAPER_FIG3_LINEAR_PEAK_HZ,
                                      "nonlinear": calibration.PAPER_FIG3_NONLINEAR_PEAK_HZ}}
@@ -147,7 +147,7 @@ def build_report(outdir, settings):
                      "fmss_final_mean": {n: s_sum[n]["fmss_final_mean"] for n in PRESET_NAMES},
                      "reduction_pct": s_red})
     doc["sensitivity"] = rows
-    plot_turbulence_sensitivity(fig("turbulence_sensitivity.png"), rows)
+    plot_turbulence_sensitivity(fig("turbulence_sensitivity.png"), rows, settings["duration"])
 
     plant = westland_lynx_hover()
     medium = ceti_table(plant, "medium")
@@ -171,31 +171,48 @@ def build_report(outdir, settings):
     return json.loads(_json_text(doc))
 
 
-def plot_turbulence_sensitivity(path, rows):
-    """Reductions of new / aggressive against ads33 over the turbulence intensity."""
-    plt = matplotlib_pyplot()
-    x = [r["lateral_rms_pct"] for r in rows]
-    order = np.argsort(x)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    for name in ("ads33", "new", "aggressive"):
-        a1.loglog(np.array(x)[order], np.array([r["fmss_final_mean"][name] for r in rows])[order], "-o",
-                  label=name)
-    for name, paper in (("new", 28.0), ("aggressive", 75.0)):
-        line, = a2.semilogx(np.array(x)[order], np.array([r["reduction_pct"][name] for r in rows])[order],
-                            "-o", label=f"{name} (paper -{paper:.0f} %)")
-        a2.axhline(paper, color=line.get_color(), ls=":")
-    for ax in (a1, a2):
-        ax.set_xlabel("lateral CETI rms (% travel)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    a1.set_ylabel("FMSS after exposure")
-    a2.set_ylabel("FMSS reduction vs ads33 (%)")
-    a1.set_title("final FMSS over turbulence intensity")
-    a2.set_title("reductions saturate with the Hill term")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def plot_turbulence_sensitivity(path, rows, duration_s):
+    """Final FMSS and reductions of new / aggressive against ads33 over the turbulence intensity.
 
+    Reductions are drawn as the signed change in FMSS (negative = less sick), the sign the
+    paper's -28 % / -75 % use, and every point is labelled with its turbulence case.
+    """
+    from kinetosis_ros.cli import figures
+
+    x = np.array([r["lateral_rms_pct"] for r in rows])
+    order = np.argsort(x)
+    labels = [_case_label(rows[i]) for i in order]
+    fig, (a1, a2) = figures.new_figure("wide", 1, 2)
+    for name in ("ads33", "new", "aggressive"):
+        a1.plot(x[order], np.array([rows[i]["fmss_final_mean"][name] for i in order]), "-o",
+                label=name)
+    a1.set_yscale("log")
+    figures.label_points(a1, x[order], [rows[i]["fmss_final_mean"]["ads33"] for i in order],
+                         labels, offset_pt=(-4, 8))
+    for name, paper in (("new", 28.0), ("aggressive", 75.0)):
+        change = -np.array([rows[i]["reduction_pct"][name] for i in order])
+        line, = a2.plot(x[order], change, "-o", label=f"{name} vs ads33 (paper -{paper:.0f} %)")
+        a2.axhline(-paper, color=line.get_color(), ls=":", lw=1)
+    figures.label_points(a2, x[order], -np.array([rows[i]["reduction_pct"]["new"] for i in order]),
+                         labels, offset_pt=(-4, -14))
+    for ax in (a1, a2):
+        ax.set_xlabel("lateral CETI turbulence rms (% of control travel)")
+        figures.log_axis(ax, "x")
+        figures.legend(ax)
+    figures.log_axis(a1, "y")
+    a1.set_ylabel(f"FMSS after {duration_s / 60:g} min (0-20)")
+    a2.set_ylabel("FMSS change vs ads33 (%)")
+    a1.set_title("final FMSS over turbulence intensity")
+    a2.set_title("FMSS change against ads33 over turbulence intensity")
+    figures.caption(fig, f"Mean of the study's seeds, {duration_s / 60:g}-minute exposure, nonlinear "
+                    "model. Points: "
+                    "light/medium/heavy CETI and medium scaled by the factor shown. Dotted: the "
+                    "paper's reductions.")
+    figures.save(fig, path)
+
+
+def _case_label(row):
+    return row["level"] if row["scale"] == 1 else f"medium x{row['scale']:g}"
 
 def _fmt(value, digits=2):
     if value is None:
