@@ -336,7 +336,7 @@ def cmd_study(args):
     if "in1" in doc:
         d = doc["in1"]
         print("  IN1 (MSI %): " + ", ".join(
-            f"{n} {d['msi_final_mean_pct'][n]:.3f} +- {d['msi_final_std_pct'][n]:.3f}" for n in PRESETS)
+            f"{n} {d['msi_final_mean_pct'][n]:.3f} +- {d['msi_final_std_pct'][n]:.3f}" for n in d['msi_final_mean_pct'])
             + "; reductions " + ", ".join(f"{n} {v:.1f} %" for n, v in d["reduction_pct"].items()))
     return 0
 
