@@ -59,6 +59,12 @@ setup(
         "pyyaml>=6",
         "tqdm>=4.60",
         "rich>=13",
+        # HTML reports: plotly.js, inlined into every page (io/html_report.py says why).
+        "plotly>=5",
+        # kinetosis view: the Foxglove WebSocket server (foxglove.sdk.v1) and the
+        # foxglove.websocket.v1 front for older clients (io/foxglove_ws.py).
+        "foxglove-sdk>=0.30",
+        "websockets>=12",
     ],
     extras_require={
         # ROS 2 Jazzy Python wheels (PyPI). A sourced ROS 2 install already provides these.

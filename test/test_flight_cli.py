@@ -117,7 +117,7 @@ def test_report_writes_every_figure_and_the_table(tmp_path):
     for fig in ("fig03_pitch_rate_sweep.png", "fig04_10_conflict_bode.png", "fig06_fmss_vs_pitch_drb.png",
                 "fig07_dfmss_pitch.png", "fig08_sensitivity_pitch.png", "fig09_fmss_time.png",
                 "fig11_sensitivity_roll.png", "fig12_fmss_vs_roll_drb.png", "fig13_dfmss_roll.png",
-                "turbulence_sensitivity.png", "report.md", "report.json"):
+                "turbulence_sensitivity.png", "report.md", "report.json", "report.html"):
         assert fig in names
     md = (out / "report.md").read_text()
     assert "| ads33 | 9.4 |" in md and "-28 %" in md and "-75 %" in md

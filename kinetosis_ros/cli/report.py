@@ -3,7 +3,8 @@
 Figures (PNG): Fig. 3 (pitch-rate sweep, models CLI), Fig. 4/10 (conflict Bode plots, models CLI),
 Fig. 6/7 and 12/13 (DRB sweeps), Fig. 8/11 (sensitivity functions), Fig. 9 (FMSS over time), and
 the turbulence-level sensitivity of the reductions.  Figures 1, 2 and 5 are block diagrams.
-``report.md`` puts the paper's numbers next to ours; ``report.json`` holds everything.
+``report.md`` puts the paper's numbers next to ours; ``report.html`` is the same as one
+self-contained page (figures embedded, sweeps interactive); ``report.json`` holds everything.
 """
 import json
 import os
@@ -61,12 +62,17 @@ def cmd_report(args):
     doc = build_report(args.outdir, settings)
     with open(os.path.join(args.outdir, "report.json"), "w", encoding="utf-8") as f:
         f.write(_json_text(doc))
+    markdown = render_markdown(doc)
     with open(os.path.join(args.outdir, "report.md"), "w", encoding="utf-8") as f:
-        f.write(render_markdown(doc))
+        f.write(markdown)
+    from kinetosis_ros.io.html_report import report_page, write_replacing
+
+    write_replacing(os.path.join(args.outdir, "report.html"), report_page(doc, markdown, args.outdir))
     if args.json:
         emit_json(doc)
     else:
-        print(f"wrote {len(doc['figures'])} figures, report.md and report.json to {args.outdir}")
+        print(f"wrote {len(doc['figures'])} figures, report.md, report.html and report.json "
+              f"to {args.outdir}")
     return 0
 
 

@@ -36,6 +36,10 @@ def register(subparsers):
                    "in1 (the published IN1 model, MSI %%) or all")
     p.add_argument("--json", action="store_true", help="print only JSON on stdout")
     p.add_argument("--plot", metavar="FILE.png", help="figure of FMSS and conflict over time")
+    p.add_argument("--html", metavar="FILE.html",
+                   help="self-contained HTML report (zoomable FMSS/conflict plots, data quality; "
+                   "with --recursive a sortable fleet table linking to every flight); opens "
+                   "offline in any browser")
     p.add_argument("--out", metavar="RESULT",
                    help="write the scored series: RESULT.csv, RESULT.parquet (needs pyarrow) "
                    "or a rosbag2 MCAP directory (any other name)")
@@ -109,16 +113,22 @@ def run_single(args, options):
             stack.callback(sink.close)  # closed before the rename (LIFO)
             sinks.append(sink)
         tmp_plot = stack.enter_context(atomic_output(args.plot)) if args.plot else None
+        tmp_html = stack.enter_context(atomic_output(args.html)) if args.html else None
         result = score_bag(args.path, options, sinks)
         for sink in sinks:
             sink.close(result.summary["partial_reasons"])
         if tmp_plot is not None:
             plot_result(result, tmp_plot)
+        if tmp_html is not None:
+            from kinetosis_ros.io.html_report import flight_page
+
+            tmp_html.write_text(flight_page(result), encoding="utf-8")
     summary = result.summary
     if args.out:
         summary["out"] = str(args.out)
-    if args.plot:
-        summary["plot"] = str(args.plot)
+    for key in ("plot", "html"):
+        if getattr(args, key):
+            summary[key] = str(getattr(args, key))
     if args.json:
         from kinetosis_ros.cli.common import emit_json
 
@@ -221,7 +231,8 @@ def plot_result(result, path):
 
 # ---------------------------------------------------------------------------------------------
 def run_recursive(args, options):
-    from kinetosis_ros.io.bags import find_bags
+    from kinetosis_ros.io.bags import atomic_output, find_bags
+    from kinetosis_ros.io.scoring import display_row, summary_row
 
     if args.out or args.plot:
         raise InputError("--out and --plot score one bag; they do not combine with --recursive")
@@ -229,9 +240,16 @@ def run_recursive(args, options):
     bags = find_bags(args.path, unreadable)
     if not bags and not unreadable:
         raise InputError(f"{args.path}: no bags found (rosbag2 directories, .mcap or .bag files)")
-    rows = score_many(bags, options, jobs=args.jobs, scheduler=args.scheduler,
-                      scheduler_timeout_s=args.scheduler_timeout) if bags else []
-    rows += [{"bag": str(path), "error": reason} for path, reason in unreadable]
+    with atomic_output(args.html) if args.html else _no_file() as tmp_html:
+        rows = score_many(bags, options, jobs=args.jobs, scheduler=args.scheduler,
+                          scheduler_timeout_s=args.scheduler_timeout,
+                          row=display_row if args.html else summary_row) if bags else []
+        rows += [{"bag": str(path), "error": reason} for path, reason in unreadable]
+        if tmp_html is not None:
+            from kinetosis_ros.io.html_report import fleet_page
+
+            tmp_html.write_text(fleet_page(rows, options.models), encoding="utf-8")
+        rows = [{k: v for k, v in r.items() if k != "display"} for r in rows]
     if args.json:
         from kinetosis_ros.cli.common import emit_json
 
@@ -255,13 +273,22 @@ def run_recursive(args, options):
     return 1 if failed or any(r.get("partial") for r in rows) else 0
 
 
-def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0):
+def _no_file():
+    from contextlib import nullcontext
+
+    return nullcontext(None)
+
+
+def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, row=None):
     """Summary rows (or ``{"bag", "error"}``) of many bags, in the order of ``bags``.
 
     Parallel across local processes (``jobs``, default one per core), or on the Dask cluster
     at ``scheduler`` (``dask.distributed``; each bag is one task, scored where it runs).
+    ``row`` is the per-bag function (default ``io.scoring.summary_row``).
     """
     from kinetosis_ros.io.scoring import summary_row
+
+    summary_row = row or summary_row
 
     bags = [str(b) for b in bags]
     if scheduler:

@@ -45,6 +45,8 @@ class ScoreOptions:
     series_rate_hz : rate of the series kept in memory for plots/JSON (decimated by picking)
     cabin : :class:`kinetosis_ros.models.cabin.Cabin` or None: also score every seat (the IMU
         data moved from the cabin's IMU position, odometry from base_link's origin)
+    display_bins : bins of the min/max envelope of every series kept for the HTML report
+        (``io.envelope``: peaks survive; 2 points per bin, between 1x and 2x this many bins)
     """
 
     imu_topic: str | None = None
@@ -56,6 +58,7 @@ class ScoreOptions:
     no_orientation: str = "error"
     series_rate_hz: float = 10.0
     cabin: object = None
+    display_bins: int = 2000
 
 
 MAX_SERIES_POINTS = 50_000
@@ -67,6 +70,7 @@ MAX_SERIES_POINTS = 50_000
 class ScoreResult:
     summary: dict
     series: dict  # "t_s", "fmss/<model>" or "msi/in1" (N,), "conflict/<model>" (N, 3): decimated
+    envelope: dict = field(default_factory=dict)  # same keys but "t_s": io.envelope.Envelope
 
 
 class _Stream:
@@ -127,6 +131,7 @@ class BagScorer:
         self.cabin = None  # CabinStream once the grid is known
         # Output guard (models.validity.simulate_finite): restarts after non-finite output.
         self.guard = {n: {"restarts": 0, "held_samples": 0, "first_t_s": None} for n in self.models}
+        self.envelopes = {}  # series key -> EnvelopeBuilder, fed every grid sample
 
     # ---- main loop ------------------------------------------------------------------------
     def run(self) -> ScoreResult:
@@ -143,7 +148,8 @@ class BagScorer:
         if self.grid_samples == 0:
             raise InputError(f"{self.bag.path}: {self.source.label}: no samples to score "
                              "(empty topic, or the streams never overlap in time)")
-        return ScoreResult(self._summary(), self._series_arrays())
+        return ScoreResult(self._summary(), self._series_arrays(),
+                           {k: e.result() for k, e in self.envelopes.items()})
 
     def _advance(self):
         if self.dt_ns is None and not self._start():
@@ -285,6 +291,10 @@ class BagScorer:
                 np.max(np.linalg.norm(res.conflict_head, axis=-1))))
         for sink in self.sinks:
             sink.write(t_ns, fmss, conflict)
+        t_s = (t_ns - self.t0_ns) / NS_PER_S
+        for name in self.models:
+            self._envelope(f"fmss/{name}", t_s, fmss[name])
+            self._envelope(f"conflict/{name}", t_s, conflict[name])
         pick = (np.arange(self.grid_samples, self.grid_samples + len(t_ns)) % self.series_step) == 0
         self.series["t_s"].append((t_ns[pick] - self.t0_ns) / NS_PER_S)
         for name in self.models:
@@ -313,6 +323,13 @@ class BagScorer:
         if counts["first_t_s"] is None:
             at = guard.restarts[0] if guard.restarts else len(t_ns) - guard.held
             counts["first_t_s"] = (int(t_ns[min(at, len(t_ns) - 1)]) - self.t0_ns) / NS_PER_S
+
+    def _envelope(self, key, t_s, values):
+        from kinetosis_ros.io.envelope import EnvelopeBuilder
+
+        if key not in self.envelopes:
+            self.envelopes[key] = EnvelopeBuilder(self.options.display_bins)
+        self.envelopes[key].push(t_s, values)
 
     def _bound_series(self):
         """Keep the plot/JSON series at most ``MAX_SERIES_POINTS`` long: memory stays flat
@@ -430,4 +447,19 @@ def summary_row(path, options: ScoreOptions = ScoreOptions()):
         return {"bag": str(path), "error": f"cannot read: {exc}"}
     except Exception as exc:  # noqa: BLE001 - one bag's bug must not abort the fleet
         return {"bag": str(path), "error": f"internal error ({type(exc).__name__}: {exc})"}
+
+
+FLEET_DISPLAY_BINS = 500
+"""Envelope bins per series of each flight on a fleet page (one page holds every flight)."""
+
+
+def display_row(path, options: ScoreOptions = ScoreOptions()):
+    """:func:`summary_row` plus ``"display"``: the series envelopes for a fleet HTML page."""
+    from dataclasses import replace
+
+    try:
+        result = score_bag(path, replace(options, display_bins=FLEET_DISPLAY_BINS))
+    except InputError as exc:
+        return {"bag": str(path), "error": str(exc)}
+    return {**result.summary, "display": result.envelope}
 
