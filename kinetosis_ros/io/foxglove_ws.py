@@ -1,0 +1,304 @@
+"""Foxglove WebSocket server for raw ROS 2 CDR messages: both protocol generations.
+
+* ``port`` (default 8765): foxglove-sdk's own server, subprotocol ``foxglove.sdk.v1`` (the
+  current Foxglove app, foxglove_bridge >= 3).  Why the SDK and not a hand-written server: it
+  is Foxglove's maintained implementation of the protocol (advertise/subscribe, per-client
+  queues, message framing, time, status) in Rust, off the GIL; we only hand it bytes.
+* ``compat_port`` (default ``port + 1``): a front for clients that offer only
+  ``foxglove.websocket.v1`` (Lichtblick, every client built on ``@foxglove/ws-protocol``),
+  which the SDK's server answers with HTTP 400.  The two subprotocols are the same protocol
+  under two names (Foxglove's stated position; Lichtblick added the new name by adding the
+  string), so the front does not speak the protocol itself: per client it opens one
+  ``foxglove.sdk.v1`` connection to the SDK server and relays frames unchanged both ways.  It
+  accepts both names, so one URL serves every client, but every byte passes through Python;
+  that is why the SDK keeps its own port and the front gets a second one.
+
+Channels carry the ROS 2 message definition (``ros2msg`` schema, full text with its
+dependencies as ``gendeps`` writes it) and ``cdr`` payloads exactly as received, so the
+Foxglove app decodes them untouched; log times are the messages' own header stamps.
+
+Nothing a client does slows the publisher: :meth:`FoxgloveView.publish` never blocks.  The SDK
+keeps at most ``backlog`` messages per client and drops the oldest; the front keeps a bounded
+queue per client as well, drops the oldest data frame when a client stalls and counts it
+(``stats()["dropped_frames"]``), and never drops a control frame (a client whose control queue
+overflows is disconnected, as the SDK does).
+"""
+from __future__ import annotations
+
+import asyncio
+import collections
+import threading
+from dataclasses import dataclass
+
+SDK_SUBPROTOCOL = "foxglove.sdk.v1"
+LEGACY_SUBPROTOCOL = "foxglove.websocket.v1"
+DEFAULT_PORT = 8765
+DEFAULT_BACKLOG = 1024
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """A topic as advertised: name, ROS 2 type (``pkg/msg/Type``) and its definition text."""
+
+    topic: str
+    msgtype: str
+    definition: str
+
+    @property
+    def stamped(self) -> bool:
+        """True when the message starts with a stamp (a ``std_msgs/Header`` or a
+        ``builtin_interfaces/Time``, e.g. ``rosgraph_msgs/Clock``): its log time is that stamp."""
+        fields = [ln.split("#")[0].strip() for ln in self.definition.splitlines()]
+        first = next((f for f in fields if f and "=" not in f), "")
+        return first.split(" ")[0] in ("std_msgs/Header", "Header", "builtin_interfaces/Time")
+
+
+def ros2msg_definition(msgtype, typestore=None) -> str:
+    """Full ``ros2msg`` text of ``msgtype`` with its dependencies (rosbags' typestore)."""
+    if typestore is None:
+        from kinetosis_ros.io.ros_messages import default_typestore
+
+        typestore = default_typestore()
+    return typestore.generate_msgdef(msgtype, ros_version=2)[0]
+
+
+def channel_specs(topics, typestore=None):
+    """:class:`ChannelSpec` of ``{topic: msgtype}``."""
+    return [ChannelSpec(t, m, ros2msg_definition(m, typestore)) for t, m in topics.items()]
+
+
+class _SubscribeListener:
+    """foxglove ServerListener: counts subscriptions, sets an event on the first."""
+
+    def __init__(self):
+        self.first_subscription = threading.Event()
+        self.subscriptions = 0
+
+    def on_subscribe(self, client, channel):
+        self.subscriptions += 1
+        self.first_subscription.set()
+
+    def on_unsubscribe(self, client, channel):
+        self.subscriptions = max(0, self.subscriptions - 1)
+
+
+class FoxgloveView:
+    """Serve raw CDR messages to Foxglove clients of both protocol generations.
+
+    Parameters
+    ----------
+    channels : iterable of :class:`ChannelSpec` (more with :meth:`add_channel`)
+    host : bind address; ``127.0.0.1`` keeps it on this machine, ``0.0.0.0`` opens it to the
+        network (the flight-test network: anyone who reaches the port sees the data)
+    port : SDK server port (0: any free port; see :attr:`port`)
+    compat_port : ``foxglove.websocket.v1`` front; None = ``port + 1``, -1 = no front,
+        0 = any free port
+    backlog : messages kept per client before the oldest is dropped (SDK and front)
+    name : server name shown in the client
+    """
+
+    def __init__(self, channels=(), host="127.0.0.1", port=DEFAULT_PORT, compat_port=None,
+                 backlog=DEFAULT_BACKLOG, name="kinetosis_ros"):
+        import foxglove
+
+        self._foxglove = foxglove
+        self.context = foxglove.Context()
+        self.listener = _SubscribeListener()
+        self._channels = {}
+        for spec in channels:
+            self.add_channel(spec)
+        self.server = foxglove.start_server(name=name, host=host, port=port,
+                                            context=self.context, server_listener=self.listener,
+                                            supported_encodings=["cdr"],
+                                            message_backlog_size=backlog)
+        self.host = host
+        self.published = 0
+        self.front = None
+        if compat_port != -1:
+            front_port = self.server.port + 1 if compat_port is None else compat_port
+            try:
+                self.front = LegacyFront(host, front_port, ("127.0.0.1", self.server.port),
+                                         backlog)
+            except BaseException:
+                self.server.stop()
+                raise
+
+    @property
+    def port(self) -> int:
+        return self.server.port
+
+    @property
+    def compat_port(self) -> int | None:
+        return None if self.front is None else self.front.port
+
+    def add_channel(self, spec: ChannelSpec):
+        foxglove = self._foxglove
+        schema = foxglove.Schema(name=spec.msgtype, encoding="ros2msg",
+                                 data=spec.definition.encode("utf-8"))
+        self._channels[spec.topic] = foxglove.Channel(spec.topic, schema=schema,
+                                                      message_encoding="cdr",
+                                                      context=self.context)
+
+    @property
+    def topics(self):
+        return list(self._channels)
+
+    def publish(self, topic, cdr: bytes, log_time_ns: int):
+        """Send one CDR message to every subscribed client (never blocks)."""
+        self._channels[topic].log(cdr, log_time=int(log_time_ns))
+        self.published += 1
+
+    def stats(self) -> dict:
+        front = self.front.stats() if self.front else {"legacy_clients": 0, "dropped_frames": 0}
+        return {"published": self.published, "subscriptions": self.listener.subscriptions,
+                **front}
+
+    def close(self):
+        if self.front is not None:
+            self.front.close()
+        self.server.stop()
+        for channel in self._channels.values():
+            channel.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class _ClientQueue:
+    """Frames for one front client: control frames in order (bounded: overflow disconnects),
+    data frames drop-oldest (bounded, counted)."""
+
+    def __init__(self, backlog, on_drop):
+        self.on_drop = on_drop
+        self.control = collections.deque()
+        self.data = collections.deque()
+        self.backlog = backlog
+        self.dropped = 0
+        self.overflow = False
+        self.ready = asyncio.Event()
+
+    def put(self, frame):
+        # Binary opcode 1 is message data; everything else (JSON ops, time, service replies)
+        # is control-plane and must not be lost.
+        if isinstance(frame, (bytes, bytearray)) and frame[:1] == b"\x01":
+            if len(self.data) >= self.backlog:
+                self.data.popleft()
+                self.dropped += 1
+                self.on_drop()
+            self.data.append(frame)
+        else:
+            if len(self.control) >= self.backlog:
+                self.overflow = True
+            self.control.append(frame)
+        self.ready.set()
+
+    def pop(self):
+        if self.control:
+            return self.control.popleft()
+        if self.data:
+            return self.data.popleft()
+        self.ready.clear()
+        return None
+
+
+class LegacyFront:
+    """``foxglove.websocket.v1`` (and ``.sdk.v1``) clients relayed to the SDK server.
+
+    Runs an asyncio loop in a daemon thread; :meth:`close` stops it and closes every client.
+    """
+
+    def __init__(self, host, port, upstream, backlog=DEFAULT_BACKLOG):
+        self.upstream = f"ws://{upstream[0]}:{upstream[1]}"
+        self.backlog = backlog
+        self.clients = set()
+        self.dropped = 0  # data frames dropped for stalled clients, all clients ever
+        self._loop = asyncio.new_event_loop()
+        self._started = threading.Event()
+        self._error = None
+        self._thread = threading.Thread(target=self._run, args=(host, port),
+                                        name="foxglove-legacy-front", daemon=True)
+        self._thread.start()
+        self._started.wait(10)
+        if self._error is not None:
+            raise self._error
+
+    def _run(self, host, port):
+        asyncio.set_event_loop(self._loop)
+        try:
+            self._loop.run_until_complete(self._serve(host, port))
+        except BaseException as exc:  # a bind error, reported to the constructor
+            self._error = exc
+            self._started.set()
+
+    async def _serve(self, host, port):
+        from websockets.asyncio.server import serve
+
+        self._stop = asyncio.Event()
+        async with serve(self._handle, host, port, max_size=None,
+                         subprotocols=[LEGACY_SUBPROTOCOL, SDK_SUBPROTOCOL],
+                         ping_interval=None) as server:
+            self.port = next(iter(server.sockets)).getsockname()[1]
+            self._started.set()
+            await self._stop.wait()
+            server.close()
+            await server.wait_closed()
+
+    async def _handle(self, client):
+        from websockets.asyncio.client import connect
+        from websockets.exceptions import ConnectionClosed
+
+        if client.subprotocol is None:
+            await client.close(1002, "offer subprotocol foxglove.websocket.v1 or foxglove.sdk.v1")
+            return
+        queue = _ClientQueue(self.backlog, self._count_drop)
+        self.clients.add(queue)
+        try:
+            async with connect(self.upstream, subprotocols=[SDK_SUBPROTOCOL], max_size=None,
+                               ping_interval=None) as upstream:
+                tasks = [asyncio.ensure_future(self._down(upstream, queue)),
+                         asyncio.ensure_future(self._send(client, queue)),
+                         asyncio.ensure_future(self._up(client, upstream))]
+                await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+                for task in tasks:
+                    task.cancel()
+                await asyncio.gather(*tasks, return_exceptions=True)
+        except (OSError, ConnectionClosed):
+            pass
+        finally:
+            self.clients.discard(queue)
+            await client.close()
+
+    @staticmethod
+    async def _down(upstream, queue):
+        async for frame in upstream:  # never waits for the client: the queue absorbs it
+            queue.put(frame)
+            if queue.overflow:
+                return
+
+    @staticmethod
+    async def _send(client, queue):
+        while True:
+            frame = queue.pop()
+            if frame is None:
+                await queue.ready.wait()
+                continue
+            await client.send(frame)
+
+    @staticmethod
+    async def _up(client, upstream):
+        async for frame in client:
+            await upstream.send(frame)
+
+    def _count_drop(self):
+        self.dropped += 1
+
+    def stats(self) -> dict:
+        return {"legacy_clients": len(self.clients), "dropped_frames": self.dropped}
+
+    def close(self):
+        if self._loop.is_running():
+            self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(10)
