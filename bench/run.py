@@ -46,6 +46,8 @@ CASES = {
                                    "case_score", "case_score_speed"),
     "fleet_scaling": ("24 x 1 h bags: 2 workers >= 1.7x 1 worker (pool and Dask), tables equal",
                       "case_fleet", "case_fleet"),
+    "view_ws": ("publish -> WebSocket client latency p99 < 10 ms at 100 Hz and 1 kHz IMU, nothing "
+                "lost, foxglove_view CPU < 0.5 core at 1 kHz", "case_view", "case_view"),
 }
 """Case name -> (target, module in bench/, function(quick) -> record); imported when run."""
 

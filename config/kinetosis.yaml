@@ -48,3 +48,13 @@ recorder:
     flush_period_s: 0.5        # data at risk if the recorder is killed
     discovery_period_s: 0.5
     qos_depth: 1000
+foxglove_view:
+  ros__parameters:
+    host: 127.0.0.1            # 0.0.0.0 serves the flight-test network (anyone on it can watch)
+    port: 8765                 # foxglove.sdk.v1 (Foxglove app)
+    compat_port: 0             # foxglove.websocket.v1 (Lichtblick); 0 = port + 1, -1 = none
+    topics: ['']               # empty = every graph topic
+    backlog: 1024              # messages queued per client before the oldest is dropped
+    qos_depth: 100
+    diagnostics_period_s: 1.0
+    executor: auto

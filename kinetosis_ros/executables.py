@@ -13,6 +13,7 @@ NODES = {
     "kinetosis_estimator": "kinetosis_ros.nodes.kinetosis_estimator",
     "recorder": "kinetosis_ros.nodes.recorder",
     "bag_player": "kinetosis_ros.nodes.bag_player",
+    "foxglove_view": "kinetosis_ros.nodes.foxglove_view",
 }
 
 

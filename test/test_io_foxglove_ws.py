@@ -29,7 +29,8 @@ import pytest
 
 from kinetosis_ros.io.foxglove_ws import (
     LEGACY_SUBPROTOCOL, SDK_SUBPROTOCOL, FoxgloveView, channel_specs, ros2msg_definition)
-from kinetosis_ros.io.ros_messages import Vector3StampedCdr, default_typestore
+from kinetosis_ros.io.cdr import Vector3StampedCdr
+from kinetosis_ros.io.ros_messages import default_typestore
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "graph_new_seed1_lockstep_60s"

@@ -166,6 +166,27 @@ def test_score_html_page_renders_every_plot(browser, bags, tmp_path, capsys):
     assert other == [10, 20]
 
 
+def test_score_html_takes_extra_series_generically_cabin_seats(browser, bags, tmp_path, capsys):
+    """A score result with further series (``--cabin``: FMSS per seat) gets a plot per group,
+    one trace per seat, and its per-seat records as a table, without the page knowing seats."""
+    cabin = Path(__file__).resolve().parents[1] / "config" / "cabin.yaml"
+    out = tmp_path / "cabin.html"
+    assert main(["score", str(bags / "rough"), "--cabin", str(cabin), "--html", str(out),
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    seats = [s["name"] for s in summary["seats"]]
+    specs = {p["id"]: p for p in page_data(out)["plots"]}
+    assert list(specs)[:2] == ["flight-fmss", "flight-conflict"]
+    for model in ("nonlinear", "linear"):
+        spec = specs[f"flight-seats_{model}"]
+        assert [t["name"] for t in spec["traces"]] == seats
+        for trace, seat in zip(spec["traces"], summary["seats"]):
+            assert max(trace["y"]) == pytest.approx(seat["fmss_max"][model], rel=1e-5)
+    assert_every_plot_rendered(browser, out, "score_cabin")
+    text = browser.evaluate("document.body.innerText")
+    assert all(name in text for name in seats) and summary["worst_seat"] in text
+
+
 def test_score_html_refuses_to_overwrite(bags, tmp_path, capsys):
     out = tmp_path / "exists.html"
     out.write_text("keep me")

@@ -13,12 +13,14 @@ CONFIG = Path(__file__).resolve().parents[1] / "config" / "kinetosis.yaml"
 
 def _node_classes():
     from kinetosis_ros.nodes.acah_controller import AcahController
+    from kinetosis_ros.nodes.foxglove_view import FoxgloveViewNode
     from kinetosis_ros.nodes.kinetosis_estimator import KinetosisEstimator
     from kinetosis_ros.nodes.plant_sim import PlantSim
     from kinetosis_ros.nodes.recorder import Recorder
 
     return {"plant_sim": PlantSim, "acah_controller": AcahController,
-            "kinetosis_estimator": KinetosisEstimator, "recorder": Recorder}
+            "kinetosis_estimator": KinetosisEstimator, "recorder": Recorder,
+            "foxglove_view": FoxgloveViewNode}
 
 
 def _same(a, b):
@@ -30,7 +32,7 @@ def _same(a, b):
 
 
 @pytest.mark.parametrize("name", ["plant_sim", "acah_controller", "kinetosis_estimator",
-                                  "recorder"])
+                                  "recorder", "foxglove_view"])
 def test_params_file_values_reach_the_node(name, ros_env, ros_domain, tmp_path, monkeypatch):
     import rclpy
     from rclpy.context import Context
@@ -40,7 +42,8 @@ def test_params_file_values_reach_the_node(name, ros_env, ros_domain, tmp_path, 
     # Change one value so that the test also proves the file is read, not just the defaults.
     path = tmp_path / "params.yaml"
     changed = {"plant_sim": ("seed", 7), "acah_controller": ("preset", "ads33"),
-               "kinetosis_estimator": ("fmss_warn", 3.5), "recorder": ("chunk_bytes", 4096)}
+               "kinetosis_estimator": ("fmss_warn", 3.5), "recorder": ("chunk_bytes", 4096),
+               "foxglove_view": ("port", 0)}  # any free port
     key, value = changed[name]
     expected[key] = value
     path.write_text(yaml.safe_dump({name: {"ros__parameters": expected}}))

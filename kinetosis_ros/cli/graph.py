@@ -85,6 +85,13 @@ def register(subparsers):
     p.add_argument("--log-dir", metavar="DIR", help="keep the node logs here")
     p.add_argument("--timeout", type=float, default=0.0, metavar="S",
                    help="wall-clock limit (default: 120 s + 4x the duration)")
+    p.add_argument("--view", action="store_true",
+                   help="also run foxglove_view: watch the graph live in Foxglove at "
+                   "ws://VIEW_HOST:VIEW_PORT (Lichtblick: VIEW_PORT+1); see `kinetosis view`")
+    p.add_argument("--view-host", default="127.0.0.1",
+                   help="with --view: bind address (default 127.0.0.1; 0.0.0.0 for the network)")
+    p.add_argument("--view-port", type=int, default=8765,
+                   help="with --view: foxglove.sdk.v1 port (default 8765)")
     p.add_argument("--json", action="store_true", help="print only the JSON summary on stdout")
     p.set_defaults(func=run)
 
@@ -173,12 +180,18 @@ def node_params(args, name, bag):
         # Lock-step: the plant waits for the controller, a stall is the machine's, not a fault.
         return {**common, "preset": args.preset, "rate_hz": float(args.rate), "qos_depth": depth,
                 "input_timeout_s": 10.0 if args.lockstep else 0.5}
+    if name == "foxglove_view":
+        return {**common, "host": args.view_host, "port": int(args.view_port),
+                "qos_depth": depth}
     if name == "plant_sim":
         return {"rate_hz": float(args.rate), "duration_s": float(args.duration),
                 "lockstep": bool(args.lockstep), "seed": int(args.seed),
                 "turbulence": args.turbulence, "qos_depth": depth,
-                "wait_subscribers": ["odom:2", "imu:3", "accel:1"]
-                + (["clock:3"] if args.lockstep else [])}
+                # with --view, foxglove_view subscribes to every topic too: the viewer sees
+                # the run from its first sample
+                "wait_subscribers": [f"{t}:{n + bool(args.view)}" for t, n in
+                                     [("odom", 2), ("imu", 3), ("accel", 1)]
+                                     + ([("clock", 3)] if args.lockstep else [])]}
     raise KeyError(name)
 
 
@@ -284,7 +297,8 @@ def run_graph(args, bag, log_dir):
     say = (lambda msg: print(f"kinetosis graph: {msg}", file=sys.stderr))
     try:
         watcher = _Watcher(expected_samples(args))
-        for name in ("recorder", "kinetosis_estimator", "acah_controller"):
+        for name in ("recorder", "kinetosis_estimator", "acah_controller") + \
+                (("foxglove_view",) if args.view else ()):
             procs[name] = _start(name, args, bag, log_dir, env)
 
         def check_alive():

@@ -167,8 +167,8 @@ def _serve_bag(view, bag, specs, args):
 
 
 def _play_once(view, bag, topics, stamped, rate):
-    from kinetosis_ros.nodes.bag_player import playback_schedule
-    from kinetosis_ros.nodes.common import cdr_header_stamp_ns
+    from kinetosis_ros.io.bags import playback_schedule
+    from kinetosis_ros.io.cdr import cdr_header_stamp_ns
 
     start = time.monotonic()
     for due_s, topic, _, data, log_ns in playback_schedule(bag, topics, rate):

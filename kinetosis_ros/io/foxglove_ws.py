@@ -91,8 +91,8 @@ class FoxgloveView:
     host : bind address; ``127.0.0.1`` keeps it on this machine, ``0.0.0.0`` opens it to the
         network (the flight-test network: anyone who reaches the port sees the data)
     port : SDK server port (0: any free port; see :attr:`port`)
-    compat_port : ``foxglove.websocket.v1`` front; None = ``port + 1``, -1 = no front,
-        0 = any free port
+    compat_port : ``foxglove.websocket.v1`` front; None = ``port + 1`` (any free port when
+        ``port`` is 0), -1 = no front, 0 = any free port
     backlog : messages kept per client before the oldest is dropped (SDK and front)
     name : server name shown in the client
     """
@@ -115,7 +115,9 @@ class FoxgloveView:
         self.published = 0
         self.front = None
         if compat_port != -1:
-            front_port = self.server.port + 1 if compat_port is None else compat_port
+            if compat_port is None:
+                compat_port = 0 if port == 0 else self.server.port + 1
+            front_port = compat_port
             try:
                 self.front = LegacyFront(host, front_port, ("127.0.0.1", self.server.port),
                                          backlog)

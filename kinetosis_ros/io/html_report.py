@@ -33,6 +33,13 @@ GROUP_LABELS = {
 }
 """Title and y-axis label per series group; groups not listed show their own name."""
 
+
+def group_labels(group):
+    """(title, y label) of a series group; ``seats_<model>`` is the FMSS of every seat."""
+    if group.startswith("seats_"):
+        return f"FMSS per seat ({group[6:]} model)", "FMSS (0-20)"
+    return GROUP_LABELS.get(group, (group, group))
+
 AXES = "xyz"
 SIGNIFICANT = 6  # digits of plotted values: far below a pixel, keeps the page small
 
@@ -249,9 +256,12 @@ def series_plots(display, prefix, section=None):
             continue
         group, name = key.split("/", 1)
         groups.setdefault(group, []).append((name, env))
+    known = list(GROUP_LABELS)
+    order = sorted(groups, key=lambda g: known.index(g) if g in known else len(known))
     plots = []
-    for group, members in groups.items():
-        title, ylabel = GROUP_LABELS.get(group, (group, group))
+    for group in order:
+        members = groups[group]
+        title, ylabel = group_labels(group)
         traces = []
         for name, env in members:
             cols = env.values.shape[0]
@@ -296,10 +306,19 @@ def summary_tables(s) -> str:
              "fmss_final", "fmss_max", "conflict_final", "conflict_rms", "conflict_max_norm",
              "msdv_z", "vi_pct", "quality", "out", "plot", "html"}
     extra = [[esc(path), esc(fmt(v))] for key, value in s.items() if key not in known
-             for path, v in _flatten(key, value)]
+             and not _is_records(value) for path, v in _flatten(key, value)]
     if extra:
         out += "<h2>Further results</h2>" + table(["result", "value"], extra)
+    for key, value in s.items():  # e.g. "seats": one row per seat
+        if key not in known and _is_records(value):
+            header = [p for p, _ in _flatten("", value[0])]
+            rows = [[esc(fmt(v)) for _, v in _flatten("", r)] for r in value]
+            out += f"<h2>{esc(key)}</h2>" + table([h.lstrip(".") for h in header], rows)
     return out
+
+
+def _is_records(value):
+    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
 
 
 def _flatten(key, value):

@@ -275,7 +275,7 @@ class BagScorer:
             self.series_step = max(1, int(round(1.0 / (dt * self.options.series_rate_hz))))
         self.msdv.update(inputs.a_head[:, 2])
         if self.options.cabin is not None:
-            self._score_seats(inputs, dt)
+            self._score_seats(inputs, dt, (t_ns - self.t0_ns) / NS_PER_S)
         fmss, conflict = {}, {}   # the models' scores: FMSS, or MSI % for IN1
         for name, model in self.models.items():
             res, guard = simulate_finite(model, inputs, dt, state=self.model_state[name])
@@ -303,7 +303,7 @@ class BagScorer:
         self.grid_samples += len(t_ns)
         self._bound_series()
 
-    def _score_seats(self, inputs, dt):
+    def _score_seats(self, inputs, dt, t_s):
         from kinetosis_ros.models.cabin import CabinStream
 
         if self.cabin is None:
@@ -314,7 +314,9 @@ class BagScorer:
                 raise InputError("--cabin scores the seats with the paper's models; run them too "
                                  "(--model all)")
             self.cabin = CabinStream(cabin, reference, dt, _make_models(paper_models))
-        self.cabin.update(inputs)
+        for name, res in self.cabin.update(inputs).items():
+            for seat, fmss in zip(self.options.cabin.seats, res.fmss):
+                self._envelope(f"seats_{name}/{seat.name}", t_s, fmss)
 
     def _count_guard(self, name, guard, t_ns):
         counts = self.guard[name]
