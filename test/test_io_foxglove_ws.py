@@ -248,6 +248,7 @@ def _stalled_client(port, subprotocol, topic):
 
     sock = socket.socket()
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.settimeout(30.0)  # the handshake and the advertise; a test never hangs on them
     sock.connect(("127.0.0.1", port))
     key = base64.b64encode(os.urandom(16)).decode()
     sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
@@ -311,7 +312,9 @@ def test_several_clients_get_everything_and_a_stalled_one_slows_nobody():
                    asyncio.ensure_future(sdk_client(view.port, FMSS, n)),
                    asyncio.ensure_future(sdk_client(view.compat_port, FMSS, n,
                                                     subprotocols=(LEGACY_SUBPROTOCOL,)))]
+        deadline = time.monotonic() + 60.0
         while view.listener.subscriptions < 3 + len(stalled):
+            assert time.monotonic() < deadline, f"{view.listener.subscriptions} subscriptions"
             await asyncio.sleep(0.05)
         await asyncio.sleep(0.3)  # the front's upstream subscriptions are in place
         spent = 0.0
