@@ -170,8 +170,10 @@ def test_view_bag_with_the_sdk_protocol_equals_the_recorded_bag(view_process, re
 
     layout = json.loads(LAYOUT.read_text())
     plotted = {re.match(r"/[^.\[{]+", path).group(0) for _, path in _paths(layout)}
-    assert plotted and plotted <= set(channels), plotted - set(channels)
-    for topic in plotted:
+    # (seat topics exist only in cabin runs; every topic of this graph bag is served)
+    core = {"/imu", "/controls", "/diagnostics", FMSS, "/kinetosis/conflict/nonlinear"}
+    assert core <= plotted and plotted & set(topics) <= set(channels)
+    for topic in plotted & set(channels):
         assert channels[topic]["schemaName"] == TOPIC_TYPES[topic]
     # the replay waited for the subscriber: the client saw the flight from its first message
     assert messages[0][0] == min(k[0] * 1_000_000_000 + k[1] for k in want)
