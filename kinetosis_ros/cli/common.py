@@ -42,3 +42,40 @@ def matplotlib_pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def sig(value, digits=3):
+    """``value`` as text with ``digits`` significant digits (text output only; JSON keeps full
+    precision): 0.00155 -> '0.00155', 24.27 -> '24.3', 0.2 -> '0.200', 1234.5 -> '1235'.
+    Magnitudes below 1e-4 or of 1e7 and above use an exponent; NaN/None -> 'n/a'."""
+    import math
+
+    if value is None:
+        return "n/a"
+    value = float(value)
+    if not math.isfinite(value):
+        return "n/a" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if value == 0.0:
+        return "0" if digits <= 1 else "0." + "0" * (digits - 1)
+    magnitude = abs(value)
+    if magnitude < 1e-4 or magnitude >= 1e7:
+        return f"{value:.{digits - 1}e}"
+    exponent = math.floor(math.log10(magnitude))
+    decimals = digits - 1 - exponent
+    rounded = round(value, decimals)
+    if rounded != 0.0 and math.floor(math.log10(abs(rounded))) > exponent:
+        decimals -= 1          # 0.09996 rounds to 0.100, not 0.1000
+    return f"{value:.{max(decimals, 0)}f}"
+
+
+def plural(count, word, plural_word=None):
+    """'1 bag', '2 bags'."""
+    return f"{count} {word if count == 1 else (plural_word or word + 's')}"
+
+
+def report_written(command, paths, stream=None):
+    """List the files a command wrote, one line each on stderr (the end of its text output)."""
+    stream = stream or sys.stderr
+    for path in paths:
+        if path:
+            print(f"kinetosis {command}: wrote {path}", file=stream)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from kinetosis_ros.cli.common import plural, report_written, sig
 from kinetosis_ros.errors import InputError
 
 MODEL_CHOICES = {"nonlinear": ("nonlinear",), "linear": ("linear",), "both": ("nonlinear", "linear"),
@@ -42,7 +43,11 @@ def register(subparsers):
                    "offline in any browser")
     p.add_argument("--out", metavar="RESULT",
                    help="write the scored series: RESULT.csv, RESULT.parquet (needs pyarrow) "
-                   "or a rosbag2 MCAP directory (any other name)")
+                   "or a rosbag2 MCAP directory (any other name); an existing RESULT is "
+                   "refused unless --force")
+    p.add_argument("--force", action="store_true",
+                   help="replace existing --out/--plot files (atomically, once the new one is "
+                   "complete)")
     p.add_argument("--max-gap", type=float, default=1.0, metavar="S",
                    help="longest gap interpolated across, s; longer time jumps are rejected "
                    "(default 1)")
@@ -108,12 +113,14 @@ def run_single(args, options):
     with ExitStack() as stack:
         sinks = []
         if args.out:
-            tmp_out = stack.enter_context(atomic_output(args.out))
+            tmp_out = stack.enter_context(atomic_output(args.out, overwrite=args.force))
             sink = sink_for(args.out)(tmp_out)
             stack.callback(sink.close)  # closed before the rename (LIFO)
             sinks.append(sink)
-        tmp_plot = stack.enter_context(atomic_output(args.plot)) if args.plot else None
-        tmp_html = stack.enter_context(atomic_output(args.html)) if args.html else None
+        tmp_plot = (stack.enter_context(atomic_output(args.plot, overwrite=args.force))
+                    if args.plot else None)
+        tmp_html = (stack.enter_context(atomic_output(args.html, overwrite=args.force))
+                    if args.html else None)
         result = score_bag(args.path, options, sinks)
         for sink in sinks:
             sink.close(result.summary["partial_reasons"])
@@ -129,12 +136,14 @@ def run_single(args, options):
     for key in ("plot", "html"):
         if getattr(args, key):
             summary[key] = str(getattr(args, key))
+    summary["written"] = [str(f) for f in (args.out, args.plot, args.html) if f]
     if args.json:
         from kinetosis_ros.cli.common import emit_json
 
         emit_json(summary)
     else:
         print_summary(summary)
+    report_written("score", [args.out, args.plot, args.html])
     for note in summary["quality"]["notes"]:
         print(f"kinetosis score: note: {note}", file=sys.stderr)
     if summary["quality"].get("warning"):
@@ -165,14 +174,14 @@ def print_summary(s):
     table.add_column("conflict RMS x/y/z (m/s^2)", justify="right")
     for m in s["models"]:
         final, peak, kind = _score_of(s, m)
-        table.add_row(m, kind, f"{final:.3f}", f"{peak:.3f}",
+        table.add_row(m, kind, sig(final), sig(peak),
                       " ".join(f"{v:+.3f}" for v in s["conflict_final"][m]),
                       " ".join(f"{v:.3f}" for v in s["conflict_rms"][m]))
     console = Console(file=sys.stdout, soft_wrap=True, width=120)
     console.print(table)
     console.print(escape(
-        f"samples {s['samples']}  duration {s['duration_s']:.2f} s  rate {q['rate_hz']:.3f} Hz  "
-        f"MSDV_z {s['msdv_z']:.3f} m/s^1.5  VI {s['vi_pct']:.2f} %\n"
+        f"samples {s['samples']}  duration {s['duration_s']:.2f} s  rate {sig(q['rate_hz'], 4)} Hz  "
+        f"MSDV_z {sig(s['msdv_z'])} m/s^1.5  VI {sig(s['vi_pct'])} %\n"
         f"quality: gaps {q['gaps']} (longest {q['longest_gap_s']:.3f} s), dropped samples "
         f"{q['dropped_samples']}, NaN/Inf dropped {q['nonfinite_samples']}, "
         f"truncated {q['truncated']}"
@@ -209,7 +218,7 @@ def plot_result(result, path):
             ax = msi_axis
             ax.set_ylabel("MSI (%)")
         ax.plot(t, series[series_key(m)], style, color="k" if kind != "FMSS" else None,
-                label=f"{m}: final {final:.2f} ({kind})")
+                label=f"{m}: final {sig(final)} ({kind})")
         for i, (axis, colour) in enumerate(zip("xyz", ("C0", "C1", "C2"))):
             axes[1].plot(t, series[f"conflict/{m}"][:, i], style, color=colour, lw=0.8,
                          label=f"{m} dv_{axis}")
@@ -217,8 +226,8 @@ def plot_result(result, path):
     axes[0].legend(loc="upper left")
     if msi_axis is not None:
         msi_axis.legend(loc="lower right")
-    axes[0].set_title(f"{Path(s['bag']).name} [{s['topic']}]  MSDV_z {s['msdv_z']:.2f} m/s^1.5, "
-                      f"VI {s['vi_pct']:.2f} %")
+    axes[0].set_title(f"{Path(s['bag']).name} [{s['topic']}]  MSDV_z {sig(s['msdv_z'])} m/s^1.5, "
+                      f"VI {sig(s['vi_pct'])} %")
     axes[1].set_ylabel("conflict dv (m/s^2), head frame")
     axes[1].set_xlabel("time from first sample (s)")
     axes[1].legend(loc="upper left", ncol=2, fontsize="small")
@@ -240,7 +249,7 @@ def run_recursive(args, options):
     bags = find_bags(args.path, unreadable)
     if not bags and not unreadable:
         raise InputError(f"{args.path}: no bags found (rosbag2 directories, .mcap or .bag files)")
-    with atomic_output(args.html) if args.html else _no_file() as tmp_html:
+    with atomic_output(args.html, overwrite=args.force) if args.html else _no_file() as tmp_html:
         rows = score_many(bags, options, jobs=args.jobs, scheduler=args.scheduler,
                           scheduler_timeout_s=args.scheduler_timeout,
                           row=display_row if args.html else summary_row) if bags else []
@@ -255,9 +264,11 @@ def run_recursive(args, options):
 
         emit_json({"bags": rows, "scored": sum("error" not in r for r in rows),
                    "failed": sum("error" in r for r in rows),
-                   "partial": sum(bool(r.get("partial")) for r in rows)})
+                   "partial": sum(bool(r.get("partial")) for r in rows),
+                   "written": [str(args.html)] if args.html else []})
     else:
         print_table(rows, options.models)
+    report_written("score", [args.html])
     failed = [r for r in rows if "error" in r]
     for r in failed:
         print(f"kinetosis score: {r['bag']}: not scored: {r['error']}", file=sys.stderr)
@@ -265,7 +276,7 @@ def run_recursive(args, options):
         if r.get("partial"):
             print(f"kinetosis score: {r['bag']}: partial result: "
                   + "; ".join(r["partial_reasons"]), file=sys.stderr)
-    print(f"kinetosis score: {len(rows) - len(failed)} of {len(rows)} bags scored"
+    print(f"kinetosis score: {len(rows) - len(failed)} of {plural(len(rows), 'bag')} scored"
           f" ({sum(bool(r.get('partial')) for r in rows)} partial), {len(failed)} not scored",
           file=sys.stderr)
     if len(failed) == len(rows):
@@ -322,7 +333,7 @@ def print_table(rows, models):
     from rich.markup import escape
     from rich.table import Table
 
-    table = Table(title=f"kinetosis score: {len(rows)} bags", title_justify="left")
+    table = Table(title=f"kinetosis score: {plural(len(rows), 'bag')}", title_justify="left")
     for col in ["bag", "topic", "duration s",
                 *[f"MSI % {m}" if m == "in1" else f"FMSS {m}" for m in models], "MSDV_z",
                 "VI %", "rate Hz", "gaps", "dropped", "status"]:
@@ -334,8 +345,8 @@ def print_table(rows, models):
             continue
         q = r["quality"]
         table.add_row(escape(r["bag"]), escape(r["topic"]), f"{r['duration_s']:.1f}",
-                      *[f"{_score_of(r, m)[0]:.3f}" for m in models], f"{r['msdv_z']:.3f}",
-                      f"{r['vi_pct']:.2f}", f"{q['rate_hz']:.2f}", str(q["gaps"]),
+                      *[sig(_score_of(r, m)[0]) for m in models], sig(r['msdv_z']),
+                      sig(r['vi_pct']), sig(q['rate_hz'], 4), str(q["gaps"]),
                       str(q["dropped_samples"]),
                       "truncated" if q["truncated"] else "partial" if r.get("partial") else "ok")
     Console(file=sys.stdout, soft_wrap=True, width=200).print(table)

@@ -412,15 +412,16 @@ def _looks_like_bag_dir(path: Path):
 # atomic output
 # --------------------------------------------------------------------------------------------
 @contextmanager
-def atomic_output(final_path):
+def atomic_output(final_path, overwrite=False):
     """Yield a temporary path next to ``final_path``; move it into place only on success.
 
     Nothing is left behind when the body raises (so no half-written results). Refuses to
-    overwrite an existing path.
+    overwrite an existing path unless ``overwrite``; the old file or directory is then
+    replaced only once the new one is complete.
     """
     final_path = Path(final_path)
-    if final_path.exists():
-        raise InputError(f"{final_path}: exists already (not overwriting)")
+    if final_path.exists() and not overwrite:
+        raise InputError(f"{final_path}: exists already (not overwriting; --force replaces it)")
     parent = final_path.parent if str(final_path.parent) else Path(".")
     if not parent.is_dir():
         raise InputError(f"{final_path}: directory {parent} does not exist")
@@ -437,6 +438,8 @@ def atomic_output(final_path):
         if not tmp_path.exists():
             raise RuntimeError(f"nothing was written to {tmp_path}")
         try:
+            if final_path.exists():    # overwrite: move the old one aside (removed with tmp_dir)
+                os.replace(final_path, tmp_dir / f"{final_path.name}.old")
             os.replace(tmp_path, final_path)
         except OSError as exc:
             raise InputError(f"{final_path}: cannot move the result into place: "
