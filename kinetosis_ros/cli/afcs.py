@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress
+from kinetosis_ros.cli.common import emit_json, progress, sig
 from kinetosis_ros.contract import AXES, PRESET_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight.acah import ADS33_LIMITS, UnmodelledDynamics, sensitivity_db
@@ -319,16 +319,16 @@ def cmd_study(args):
     if args.json:
         emit_json(doc)
         return 0
-    print(f"20-min study, CETI {args.turbulence} x{args.scale:g}, seeds {list(run.seeds)}, "
-          f"{run.runtime_s:.1f} s"
+    print(f"study over {args.duration:g} s, CETI {args.turbulence} x{args.scale:g}, "
+          f"seeds {list(run.seeds)}, {run.runtime_s:.1f} s"
           + ("" if unmodelled is None else f"; with {unmodelled.to_dict()} (gains not re-tuned)"))
     for name in PRESET_NAMES:
         s = summary[name]
-        print(f"  {name:10} FMSS {s['fmss_final_mean']:.3f} +- {s['fmss_final_std']:.3f} "
+        print(f"  {name:10} FMSS {sig(s['fmss_final_mean'])} +- {sig(s['fmss_final_std'], 2)} "
               f"(paper {PAPER_FMSS_FINAL[name]})  rms phi {s['rms_phi_deg']:.2f} deg, "
               f"theta {s['rms_theta_deg']:.2f} deg")
     for name, value in reductions.items():
-        print(f"  reduction {name}: {value:.1f} % (paper {PAPER_REDUCTION_PCT[name]:.0f} %)")
+        print(f"  reduction {name}: -{sig(value)} % (paper -{PAPER_REDUCTION_PCT[name]:.0f} %)")
     if cabin is not None:
         from kinetosis_ros.cli.cabin import print_study_seats
 
@@ -481,10 +481,23 @@ def cmd_drb_sweep(args):
     for c in doc["curves"]:
         print(f"{c['other_axis']} {c['other_drb_rad_s']:g} ({c['other_label']}): "
               + " ".join(f"{v:6.3f}" for v in c["fmss_final_mean"]))
-        tp = c["turning_point"]
-        print(f"   peak {tp['peak_drb_rad_s']:g}, inflection {tp['inflection_drb_rad_s']:g}, "
-              f"turning point {tp['turning_drb_rad_s']} rad/s (fraction {tp['fraction']:g})")
+        print("   " + turning_point_text(c["turning_point"]))
     return 0
+
+
+def turning_point_text(tp):
+    """One line on a DRB sweep's turning point (``flight.sweep.turning_point``), in rad/s; a
+    maximum on the grid's edge is not called a peak."""
+    turning = tp["turning_drb_rad_s"]
+    tail = (f"turning point {sig(turning)} rad/s" if turning is not None
+            else "turning point not reached on the grid") + f" (fraction {tp['fraction']:g} per doubling)"
+    if tp.get("interior_peak", True):
+        return (f"peak at {sig(tp['peak_drb_rad_s'])}, inflection "
+                f"{sig(tp['inflection_drb_rad_s'])}, " + tail)
+    shape = ("monotone over the grid" if tp.get("monotone_decreasing")
+             else f"highest at the grid edge {sig(tp['peak_drb_rad_s'])}")
+    return (f"no interior peak: {shape}; steepest descent at {sig(tp['inflection_drb_rad_s'])}, "
+            + tail)
 
 
 def plot_drb_sweep(path, doc, slope=False):

@@ -1,6 +1,8 @@
 """Terminal tables and the figure of the cabin (``--cabin`` of score, study and report)."""
 from __future__ import annotations
 
+from kinetosis_ros.cli.common import sig
+
 
 def seat_table(summary):
     """rich Table of ``kinetosis score --cabin``: one row per seat, the worst marked."""
@@ -94,12 +96,12 @@ def print_study_seats(doc):
         return [f"{-p['reduction_pct']['roll']:+.1f}", f"{-p['reduction_pct']['pitch']:+.1f}",
                 p["matters_most"]]
 
-    table.add_row("CG", "0", "0", "0", *[f"{doc['cg']['fmss_final_mean'][p]:.4f}" for p in presets],
+    table.add_row("CG", "0", "0", "0", *[f"{sig(doc['cg']['fmss_final_mean'][p])}" for p in presets],
                   *[f"{-100 * (1 - doc['cg']['fmss_final_mean'][p] / doc['cg']['fmss_final_mean'][presets[0]]):+.1f}"
                     for p in presets[1:]], "", *lever_cells("cg"))
     for s in doc["seats"]:
         table.add_row(escape(s["name"]), *[f"{v:+.2f}" for v in s["position_m"]],
-                      *[f"{s['fmss_final_mean'][p]:.4f}" for p in presets],
+                      *[f"{sig(s['fmss_final_mean'][p])}" for p in presets],
                       *[f"{-s['reduction_pct'][p]:+.1f}" for p in presets[1:]],
                       "ok" if s["ranking_ok"] else "BROKEN", *lever_cells(s["name"]))
     Console(file=sys.stdout, soft_wrap=True, width=160).print(table)
@@ -128,11 +130,11 @@ def plot_cabin(path, cabin, doc):
                           vmax=hi, edgecolors="k", marker="s")
         ax.scatter([0.0], [0.0], c=[cg], s=160, cmap="viridis", vmin=lo, vmax=hi, marker="o",
                    edgecolors="k")
-        ax.annotate(f"CG {cg:.4f}", (0.0, 0.0), xytext=(0, -16), textcoords="offset points",
+        ax.annotate(f"CG {sig(cg)}", (0.0, 0.0), xytext=(0, -16), textcoords="offset points",
                     ha="center", fontsize=7)
         for seat, value in zip(doc["seats"], values):
             x, y = seat["position_m"][0], -seat["position_m"][1]
-            ax.annotate(f"{seat['name']}\n{value:.4f}", (y, x), xytext=(0, 15),
+            ax.annotate(f"{seat['name']}\n{sig(value)}", (y, x), xytext=(0, 15),
                         textcoords="offset points", ha="center", fontsize=7)
         worst = doc["worst_seat"][preset]
         ax.set_title(f"{preset}: worst {worst}")

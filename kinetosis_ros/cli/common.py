@@ -46,7 +46,7 @@ def matplotlib_pyplot():
 
 def sig(value, digits=3):
     """``value`` as text with ``digits`` significant digits (text output only; JSON keeps full
-    precision): 0.00155 -> '0.00155', 24.27 -> '24.3', 0.2 -> '0.200', 1234.5 -> '1235'.
+    precision): 0.00155 -> '0.00155', 24.27 -> '24.3', 0.2 -> '0.200', 1234.7 -> '1235'.
     Magnitudes below 1e-4 or of 1e7 and above use an exponent; NaN/None -> 'n/a'."""
     import math
 

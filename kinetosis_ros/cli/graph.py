@@ -22,6 +22,7 @@ from pathlib import Path
 from kinetosis_ros.contract import (MODEL_NAMES, PRESET_NAMES, TOPIC_ACCEL, TOPIC_CLOCK,
                                     TOPIC_CONTROLS, TOPIC_DIAGNOSTICS, TOPIC_IMU, TOPIC_ODOM,
                                     TURBULENCE_LEVELS, absolute, graph_topics, model_topic)
+from kinetosis_ros.cli.common import sig
 from kinetosis_ros.errors import InputError
 
 NODE_MODULE = "kinetosis_ros.nodes.{}"
@@ -389,6 +390,7 @@ def read_bag_summary(bag):
     from rosbags.highlevel import AnyReader
 
     from kinetosis_ros.models.frames import euler_from_quaternion_enu_flu
+    from kinetosis_ros.io.ros_messages import typed_diagnostic_values
 
     if not (Path(bag) / "metadata.yaml").exists():
         raise InputError(f"bag {bag} has no metadata.yaml (recorder did not close it; "
@@ -412,7 +414,8 @@ def read_bag_summary(bag):
             elif conn.topic == TOPIC_DIAGNOSTICS:
                 for s in msg.status:
                     diagnostics[s.name] = {"level": int(s.level), "message": s.message,
-                                           "values": {kv.key: kv.value for kv in s.values}}
+                                           "values": typed_diagnostic_values(
+                                               {kv.key: kv.value for kv in s.values})}
             else:
                 fmss[conn.topic.rsplit("/", 1)[-1]] = float(msg.vector.x)
     euler = euler_from_quaternion_enu_flu(np.array(attitude)) if attitude else np.zeros((1, 3))
@@ -462,7 +465,7 @@ def print_summary(s):
         f"kinetosis graph: preset {s['preset']}, seed {s['seed']}, turbulence {s['turbulence']}, "
         f"{'lock-step' if s['lockstep'] else 'real time'}, {s['duration_s']:g} s at "
         f"{s['rate_hz']:g} Hz",
-        "FMSS final: " + ", ".join(f"{m} {v:.6g}" for m, v in s["fmss_final"].items()),
+        "FMSS final: " + ", ".join(f"{m} {sig(v)}" for m, v in s["fmss_final"].items()),
         f"attitude max: phi {s['attitude_max_deg']['phi']:.2f} deg, theta "
         f"{s['attitude_max_deg']['theta']:.2f} deg ({'stable' if s['stable'] else 'UNSTABLE'})",
         f"wall time {s['wall_time_s']:.1f} s (loop {s['loop_wall_s']:.1f} s, "

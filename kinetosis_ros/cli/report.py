@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress
+from kinetosis_ros.cli.common import emit_json, progress, sig
 from kinetosis_ros.errors import InputError
 
 QUICK = {"duration": 30.0, "seeds": 1, "sweep_seeds": 1, "fig3_points": 4, "fig3_dt": 0.05,
@@ -220,6 +220,22 @@ def plot_turbulence_sensitivity(path, rows, duration_s):
 def _case_label(row):
     return row["level"] if row["scale"] == 1 else f"medium x{row['scale']:g}"
 
+def settings_text(settings):
+    """The report's settings as 'name value' pairs (not a Python dict)."""
+    def value_text(value):
+        if isinstance(value, bool) or value is None:
+            return {True: "yes", False: "no", None: "none"}[value]
+        if isinstance(value, float):
+            return sig(value, 4)
+        if isinstance(value, dict):
+            return "; ".join(f"{k} {value_text(v)}" for k, v in value.items())
+        if isinstance(value, (list, tuple)):
+            return "[" + ", ".join(value_text(v) for v in value) + "]"
+        return str(value)
+
+    return ", ".join(f"{name.replace('_', ' ')} {value_text(v)}" for name, v in settings.items())
+
+
 def _fmt(value, digits=2):
     if value is None:
         return "inf"
@@ -231,11 +247,11 @@ def _cabin_markdown(cab):
     lines = ["## The cabin, seat by seat (medium CETI, the same runs)", "",
              "| seat | x, y, z (m) | " + " | ".join(f"FMSS {p}" for p in presets)
              + " | ranking holds |", "|---|---|" + "---|" * len(presets) + "---|",
-             "| CG | 0, 0, 0 | " + " | ".join(f"{cab['cg']['fmss_final_mean'][p]:.3f}"
+             "| CG | 0, 0, 0 | " + " | ".join(f"{sig(cab['cg']['fmss_final_mean'][p])}"
                                            for p in presets) + " | - |"]
     for s in cab["seats"]:
         lines.append(f"| {s['name']} | {', '.join(f'{v:g}' for v in s['position_m'])} | "
-                     + " | ".join(f"{s['fmss_final_mean'][p]:.3f}" for p in presets)
+                     + " | ".join(f"{sig(s['fmss_final_mean'][p])}" for p in presets)
                      + f" | {'yes' if s['ranking_ok'] else 'no'} |")
     lines += ["", "Worst seat: " + ", ".join(f"{p} {n}" for p, n in cab["worst_seat"].items())
               + f"; the ranking {' > '.join(cab['ranking'])} holds in every seat: "
@@ -286,13 +302,13 @@ def _synthesis_markdown(section):
             continue
         lines += ["| design | FMSS (mean +- std) | meets every constraint | violated |",
                   "|---|---|---|---|",
-                  f"| synthesised | {r['fmss_final_mean']:.3f} +- {r['fmss_final_std']:.3f} | yes | - |"]
+                  f"| synthesised | {sig(r['fmss_final_mean'])} +- {sig(r['fmss_final_std'])} | yes | - |"]
         for name, p in r["presets"].items():
-            f = "unstable" if p["fmss_final_mean"] is None else f"{p['fmss_final_mean']:.3f}"
+            f = "unstable" if p["fmss_final_mean"] is None else f"{sig(p['fmss_final_mean'])}"
             lines.append(f"| {name} | {f} | {'yes' if p['feasible'] else 'no'} | "
                          f"{', '.join(p['violated']) or '-'} |")
         red = ", ".join(f"{k} {v:.1f} %" for k, v in r["reduction_pct"].items() if v is not None)
-        lines += ["", f"Reduction {red}; surrogate {r['fmss_surrogate']:.3f}; "
+        lines += ["", f"Reduction {red}; surrogate {sig(r['fmss_surrogate'])}; "
                   f"{r['evaluations']} evaluations, {r['wall_s']:.0f} s.", "",
                   "| axis | controller | kp | ki | kd | DRB | DRP (dB) | PM (deg) | GM (dB) | delay margin (s) |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
@@ -307,10 +323,12 @@ def _synthesis_markdown(section):
 
 def render_markdown(doc):
     """report.md: paper numbers next to ours, with the figures."""
+    from kinetosis_ros.cli import afcs
+
     paper = doc["paper"]
     st = doc["study"]
     lines = ["# kinetosis_ros report", "",
-             f"Settings: {doc['settings']}. Runtime {doc['runtime_s']:.0f} s.", "",
+             f"Settings: {settings_text(doc['settings'])}. Runtime {doc['runtime_s']:.0f} s.", "",
              "## Requirements (Table 1) and designs", "",
              "| preset | axis | paper DRB (rad/s) | our DRB | DRP (dB) | PM (deg) | GM (dB) | delay margin (s) | kp | ki | kd |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -337,9 +355,9 @@ def render_markdown(doc):
     for name, s in st["presets"].items():
         red = st["reduction_pct"].get(name)
         pred = paper["reduction_pct"].get(name)
-        lines.append(f"| {name} | {paper['fmss_final'][name]} | {s['fmss_final_mean']:.3f} +- "
-                     f"{s['fmss_final_std']:.3f} | {'-' if pred is None else f'-{pred:.0f} %'} | "
-                     f"{'-' if red is None else f'-{red:.1f} %'} | {s['rms_phi_deg']:.2f} | "
+        lines.append(f"| {name} | {paper['fmss_final'][name]} | {sig(s['fmss_final_mean'])} +- "
+                     f"{sig(s['fmss_final_std'])} | {'-' if pred is None else f'-{pred:.0f} %'} | "
+                     f"{'-' if red is None else f'-{sig(red)} %'} | {s['rms_phi_deg']:.2f} | "
                      f"{s['rms_theta_deg']:.2f} |")
     lines += ["", "Absolute FMSS differ from the paper: its plant, CETI numbers and Ref. 6 parameters are "
               "unpublished; our conflict stays well below the Hill constant b = 0.5 m/s^2, the paper's "
@@ -349,9 +367,9 @@ def render_markdown(doc):
               "|---|---|---|---|---|---|"]
     for r in doc["sensitivity"]:
         f = r["fmss_final_mean"]
-        lines.append(f"| {r['level']} | {r['scale']:g} | {r['lateral_rms_pct']:.2f} | {f['ads33']:.3f} / "
-                     f"{f['new']:.3f} / {f['aggressive']:.3f} | -{r['reduction_pct']['new']:.1f} % | "
-                     f"-{r['reduction_pct']['aggressive']:.1f} % |")
+        lines.append(f"| {r['level']} | {r['scale']:g} | {r['lateral_rms_pct']:.2f} | {sig(f['ads33'])} / "
+                     f"{sig(f['new'])} / {sig(f['aggressive'])} | -{sig(r['reduction_pct']['new'])} % | "
+                     f"-{sig(r['reduction_pct']['aggressive'])} % |")
     lines += ["", "## DRB sweeps (Fig. 6/7, 12/13)", ""]
     for axis, sw in doc["sweeps"].items():
         lines.append(f"{axis}: DRBs {', '.join(f'{d:g}' for d in sw['drb_rad_s'])} rad/s")
@@ -359,8 +377,7 @@ def render_markdown(doc):
             tp = c["turning_point"]
             lines.append(f"- {c['other_axis']} {c['other_drb_rad_s']:g} ({c['other_label']}): FMSS "
                          + ", ".join(f"{v:.3f}" for v in c["fmss_final_mean"])
-                         + f"; peak at {tp['peak_drb_rad_s']:g}, inflection {tp['inflection_drb_rad_s']:g}, "
-                         f"turning point ({tp['fraction']:g} per doubling) {tp['turning_drb_rad_s']}")
+                         + "; " + afcs.turning_point_text(tp))
         lines.append("")
     if doc.get("synthesis"):
         lines += _synthesis_markdown(doc["synthesis"])

@@ -46,7 +46,7 @@ def register(subparsers):
                    "or a rosbag2 MCAP directory (any other name); an existing RESULT is "
                    "refused unless --force")
     p.add_argument("--force", action="store_true",
-                   help="replace existing --out/--plot files (atomically, once the new one is "
+                   help="replace existing --out/--plot/--html files (atomically, once the new one is "
                    "complete)")
     p.add_argument("--max-gap", type=float, default=1.0, metavar="S",
                    help="longest gap interpolated across, s; longer time jumps are rejected "

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress
+from kinetosis_ros.cli.common import emit_json, progress, sig
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.cli.afcs import _add_unmodelled_args, _unmodelled_from_args
 from kinetosis_ros.contract import AXES
@@ -171,17 +171,17 @@ def print_summary(doc):
         v = "inf" if row["value"] is None else f"{row['value']:.4g}"
         print(f"  {row['name']:34} {v:>9} limit {row['limit']:.4g}  {'ok' if row['ok'] else 'VIOLATED'}")
     s = doc["surrogate"]
-    print(f"FMSS after {doc['problem']['duration_s']:g} s: {doc['fmss_final_mean']:.4f} +- "
-          f"{doc['fmss_final_std']:.4f} (nonlinear study), surrogate {s['fmss_final']:.4f} "
+    print(f"FMSS after {doc['problem']['duration_s']:g} s: {sig(doc['fmss_final_mean'])} +- "
+          f"{sig(doc['fmss_final_std'])} (nonlinear study), surrogate {sig(s['fmss_final'])} "
           f"({100 * s['relative_error_vs_nonlinear']:+.1f} %)")
     for name, p in doc["presets"].items():
-        f = "unstable" if p["fmss_final_mean"] is None else f"{p['fmss_final_mean']:.4f}"
+        f = "unstable" if p["fmss_final_mean"] is None else f"{sig(p['fmss_final_mean'])}"
         state = "feasible" if p["feasible"] else "violates " + ", ".join(p["violated"])
         lower = p.get("synthesised_lower_on_every_seed")
         print(f"  {name:10} FMSS {f:>8}  {state}"
               + ("" if lower is None else f"; synthesised lower on every seed: {lower}"))
     r = doc["reduction_pct"]
-    print("reduction: " + ", ".join(f"{k} {v:.1f} %" for k, v in r.items() if v is not None))
+    print("reduction: " + ", ".join(f"{k} {sig(v)} %" for k, v in r.items() if v is not None))
     if "pareto" in doc:
         print_pareto(doc["pareto"])
     if "out" in doc:

@@ -138,4 +138,7 @@ def turning_point(drbs, fmss, fraction=TURNING_FRACTION):
         if beyond.size:
             turning = float(10 ** fine[beyond[0]])
     return {"peak_drb_rad_s": float(drbs[k_peak]), "inflection_drb_rad_s": float(drbs[k_infl]),
-            "turning_drb_rad_s": turning, "fraction": float(fraction)}
+            "turning_drb_rad_s": turning, "fraction": float(fraction),
+            # a peak on the lowest or highest grid point is the grid's edge, not a peak
+            "interior_peak": bool(0 < k_peak < drbs.size - 1),
+            "monotone_decreasing": bool(np.all(np.diff(fmss) <= 0.0))}

@@ -408,3 +408,32 @@ def diagnostic_array_to_dicts(msg):
         }
         for s in msg.status
     ]
+
+
+DIAGNOSTIC_TEXT_KEYS = frozenset({"worst_seat"})
+"""DiagnosticStatus keys whose values stay text even when they look like numbers (names)."""
+
+
+def typed_diagnostic_value(key, text):
+    """One DiagnosticStatus value (always text on the wire) as the JSON-typed value it encodes:
+    'true'/'false' -> bool, '100' -> int, '99.5'/'nan' -> float, anything else as it is."""
+    text = str(text)
+    if key in DIAGNOSTIC_TEXT_KEYS:
+        return text
+    lowered = text.strip().lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    try:
+        return int(lowered)
+    except ValueError:
+        pass
+    try:
+        return float(lowered)
+    except ValueError:
+        return text
+
+
+def typed_diagnostic_values(values):
+    """``{key: text}`` of a DiagnosticStatus (e.g. from :func:`diagnostic_array_to_dicts`), typed
+    by :func:`typed_diagnostic_value`: the one place diagnostics become numbers for ``--json``."""
+    return {str(k): typed_diagnostic_value(str(k), v) for k, v in values.items()}
