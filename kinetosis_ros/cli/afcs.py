@@ -25,7 +25,8 @@ SENSITIVITY_SCALES = (2.0, 4.0, 8.0)
 
 def register(subparsers):
     p = subparsers.add_parser(
-        "design", help="ACAH design of a preset: gains solved for DRB at PM 60 deg, requirements",
+        "design", epilog="example: kinetosis design --preset new --delay 0.1 --actuator-bandwidth 40",
+        help="ACAH design of a preset: gains solved for DRB at PM 60 deg, requirements",
         description="Decouple the Lynx hover model (Falb-Wolovich), solve the PI/PID gains of each "
                     "channel for the preset's DRB at phase margin 60 deg, and evaluate DRB, DRP, "
                     "PM, GM, crossover and the ADS-33 hover limits per loop.")
@@ -40,7 +41,8 @@ def register(subparsers):
     p.set_defaults(func=cmd_design)
 
     p = subparsers.add_parser(
-        "study", help="20-min CETI turbulence study: FMSS of ads33 / new / aggressive",
+        "study", epilog="example: kinetosis study --seeds 4 --plot fig9.png",
+        help="20-min CETI turbulence study: FMSS of ads33 / new / aggressive",
         description="Closed-loop simulation of every preset under the same CETI turbulence "
                     "seeds (exact discretisation), rigid-body states into the nonlinear kinetosis "
                     "model; final FMSS mean/std over seeds and the reductions against ads33.")
@@ -61,11 +63,13 @@ def register(subparsers):
     p.set_defaults(func=cmd_study)
 
     p = subparsers.add_parser(
-        "drb-sweep", help="FMSS after 20 min against the pitch or roll DRB (Fig. 6/7, 12/13)",
+        "drb-sweep", epilog="example: kinetosis drb-sweep --axis pitch --seeds 2 --plot fig6.png",
+        help="FMSS after 20 min against the pitch or roll DRB (Fig. 6/7, 12/13)",
         description="Sweep the DRB of one axis for the three preset designs of the other axis; "
                     "final FMSS, d FMSS / d log10 DRB and the turning point (smallest DRB from "
                     "which doubling it lowers the FMSS by less than FRACTION).")
-    p.add_argument("--axis", choices=("pitch", "roll"), default="pitch")
+    p.add_argument("--axis", choices=("pitch", "roll"), default="pitch",
+                   help="the axis whose DRB is swept (default pitch)")
     p.add_argument("--drbs", help="comma-separated DRBs, rad/s (default: a grid with the presets)")
     p.add_argument("--fraction", type=float, default=TURNING_FRACTION,
                    help=f"turning-point fraction (default {TURNING_FRACTION})")

@@ -9,13 +9,16 @@ import sys
 
 def register(subparsers):
     p = subparsers.add_parser(
-        "import", help="convert PX4 ULog / ArduPilot DataFlash logs to a rosbag2 MCAP IMU bag",
+        "import", epilog="example: kinetosis import ulog flight.ulg flight_bag",
+        help="convert PX4 ULog / ArduPilot DataFlash logs to a rosbag2 MCAP IMU bag",
         description="Convert a flight log into a rosbag2 MCAP bag with sensor_msgs/Imu in ROS "
         "frames (FLU body, ENU world; REP-103/145), ready for `kinetosis score`.")
-    sub = p.add_subparsers(dest="log_format", metavar="FORMAT")
+    sub = p.add_subparsers(dest="log_format", metavar="FORMAT",
+                           help="the log's format (kinetosis import FORMAT --help)")
     for name, helptext in (("ulog", "PX4 ULog (.ulg) via pyulog"),
                            ("dataflash", "ArduPilot DataFlash (.bin) via pymavlink")):
-        q = sub.add_parser(name, help=helptext, description=helptext)
+        q = sub.add_parser(name, help=helptext, description=helptext,
+                           epilog=f"example: kinetosis import {name} flight.{ {'ulog': 'ulg', 'dataflash': 'bin'}[name]} flight_bag")
         q.add_argument("log", metavar="LOG", help="input log file")
         q.add_argument("out", metavar="OUT_BAG", help="output rosbag2 directory (must not exist)")
         q.add_argument("--topic", default="/imu", help="Imu topic name (default /imu)")

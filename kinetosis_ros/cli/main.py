@@ -26,18 +26,36 @@ def build_parser(command=None):
     parser = argparse.ArgumentParser(
         prog="kinetosis",
         description="Kinetosis (motion sickness) models, requirements and tools for rotorcraft AFCS.",
+        epilog="example: kinetosis score bags/graph_new_seed1_lockstep_60s   "
+               "(kinetosis COMMAND --help: each command's options and an example)",
     )
     parser.add_argument("--version", action="version", version=kinetosis_ros.__version__)
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND",
+                                       help="one of these (kinetosis COMMAND --help)")
     names = sorted(m.name for m in pkgutil.iter_modules(cli_package.__path__)
                    if m.name not in ("main", "common"))  # not commands
     if command in names:
         _register(command, subparsers)
         if command in subparsers.choices:
-            return parser
+            return _show_defaults(parser)
         names.remove(command)
     for name in names:
         _register(name, subparsers)
+    return _show_defaults(parser)
+
+
+def _show_defaults(parser):
+    """Every option's default in its --help: ' (default X)' appended where the help text does
+    not state it already (flags, None and suppressed defaults say nothing); sub-parsers too."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in set(action.choices.values()):
+                _show_defaults(sub)
+            continue
+        if (action.option_strings and action.help not in (None, argparse.SUPPRESS)
+                and not any(action.default is v for v in (None, False, True, argparse.SUPPRESS))
+                and "default" not in action.help):
+            action.help += " (default %(default)s)"
     return parser
 
 

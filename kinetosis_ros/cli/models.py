@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json
+from kinetosis_ros.cli.common import emit_json, progress
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.tables import read_csv_columns
 from kinetosis_ros.models import calibration
@@ -22,7 +22,8 @@ from kinetosis_ros.models.timeseries import to_uniform
 
 def register(subparsers):
     p = subparsers.add_parser(
-        "linearize", help="linearised kinetosis model: A_MS, B_MS, G_MS peaks (new DRBs)",
+        "linearize", epilog="example: kinetosis linearize --plot fig4_bode.png",
+        help="linearised kinetosis model: A_MS, B_MS, G_MS peaks (new DRBs)",
         description="Linearise the 6-DOF SVC model at x=0, u=0 (Eq. 14/15) and report the peaks "
                     "of dv_y/phi and dv_x/theta: the kinetosis DRBs of Table 1.")
     p.add_argument("--json", action="store_true", help="print one JSON document")
@@ -32,10 +33,11 @@ def register(subparsers):
     p.set_defaults(func=cmd_linearize)
 
     p = subparsers.add_parser(
-        "pitch-sweep", help="Fig. 3: FMSS after a pitch-rate sine, linear vs nonlinear (and IN1)",
+        "pitch-sweep", epilog="example: kinetosis pitch-sweep --points 20 --plot fig3.png",
+        help="Fig. 3: FMSS after a pitch-rate sine, linear vs nonlinear (and IN1)",
         description="FMSS after DURATION seconds of a pitch-rate sine of AMPLITUDE rad/s (pitch "
                     "angle its integral from 0), for the paper's linear and nonlinear model "
-                    "(--model paper, default), the published IN1 model's MSI %% (--model in1), "
+                    "(--model paper, default), the published IN1 model's MSI % (--model in1), "
                     "or all three (--model all). Example: kinetosis pitch-sweep --model all "
                     "--plot fig3.png")
     p.add_argument("--fmin", type=float, default=0.01, help="lowest frequency, Hz (default 0.01)")
@@ -52,10 +54,11 @@ def register(subparsers):
     p.set_defaults(func=cmd_pitch_sweep)
 
     p = subparsers.add_parser(
-        "vertical-sweep", help="score after an upright vertical oscillation against frequency",
+        "vertical-sweep", epilog="example: kinetosis vertical-sweep --model all --json",
+        help="score after an upright vertical oscillation against frequency",
         description="Final score after DURATION seconds of an upright vertical oscillation "
                     "(accelerometer z = 9.81 + AMPLITUDE sin(2 pi f t)) at log-spaced "
-                    "frequencies: the paper's nonlinear model (FMSS) and IN1 (MSI %%), with "
+                    "frequencies: the paper's nonlinear model (FMSS) and IN1 (MSI %), with "
                     "each peak refined. The classic vertical-motion result puts it near "
                     "0.16-0.2 Hz. Example: kinetosis vertical-sweep --duration 7200 --plot v.png")
     p.add_argument("--fmin", type=float, default=0.05, help="lowest frequency, Hz (default 0.05)")
@@ -81,7 +84,7 @@ def register(subparsers):
                         "(gravity removed). Jittery stamps are resampled uniformly; stamps that go "
                         "backwards, repeat or jump, and NaN values, are rejected.",
             epilog=f"example: kinetosis {name} examples/heave_0.2hz_1ms2_10min.csv --json")
-        p.add_argument("csv", metavar="FILE.csv")
+        p.add_argument("csv", metavar="FILE.csv", help="motion CSV (columns and units: docs/data.md)")
         p.add_argument("--time-column", default=None, help="time column name (default: 't' or the first)")
         p.add_argument("--column", default=None, help="acceleration column (default: 'az' or the second)")
         p.add_argument("--json", action="store_true", help="print one JSON document")
@@ -184,7 +187,9 @@ def cmd_pitch_sweep(args):
     freq = sweep_grid(args.fmin, args.fmax, args.points)
     _check_exposure(args.duration, args.dt)
     models = PITCH_SWEEP_MODELS[args.model]
-    result = pitch_sweep(freq, args.amplitude, args.duration, args.dt, models=models)
+    with progress(total=1 + len(models), desc="pitch-sweep: grid, then each model's peak") as bar:
+        result = pitch_sweep(freq, args.amplitude, args.duration, args.dt, models=models,
+                             progress=bar.update)
     doc = {"freq_hz": result.freq_hz, "models": list(models)}
     if "linear" in models:
         doc.update(fmss_linear=result.fmss_linear, fmss_nonlinear=result.fmss_nonlinear,
@@ -221,8 +226,9 @@ def cmd_vertical_sweep(args):
                          "(4 samples per period)")
     freq = np.geomspace(args.fmin, args.fmax, args.points)
     models = VERTICAL_SWEEP_MODELS[args.model]
-    result = vertical_sweep(freq, args.amplitude, args.duration, args.dt, models=models,
-                            band_hz=(args.fmin, args.fmax))
+    with progress(total=1 + len(models), desc="vertical-sweep: grid, then each model's peak") as bar:
+        result = vertical_sweep(freq, args.amplitude, args.duration, args.dt, models=models,
+                                band_hz=(args.fmin, args.fmax), progress=bar.update)
     doc = {"freq_hz": result.freq_hz, "models": list(models),
            "amplitude_mps2": args.amplitude, "duration_s": args.duration, "dt_s": args.dt,
            "peak_hz": result.peak_hz}

@@ -23,10 +23,11 @@ QUICK = {"duration": 30.0, "seeds": 1, "sweep_seeds": 1, "fig3_points": 4, "fig3
 
 def register(subparsers):
     p = subparsers.add_parser(
-        "report", help="write every reproducible paper figure (PNG) and report.md to OUTDIR",
+        "report", epilog="example: kinetosis report out/ --quick",
+        help="write every reproducible paper figure (PNG) and report.md to OUTDIR",
         description="Run the studies behind the paper's figures and write PNGs, report.md (paper "
                     "numbers next to ours) and report.json into OUTDIR.")
-    p.add_argument("outdir", metavar="OUTDIR")
+    p.add_argument("outdir", metavar="OUTDIR", help="directory for the PNGs, report.md and report.json")
     p.add_argument("--seeds", type=int, default=4, help="turbulence seeds of the study (default 4)")
     p.add_argument("--sweep-seeds", type=int, default=2, help="seeds of the DRB sweeps (default 2)")
     p.add_argument("--duration", type=float, default=1200.0, help="exposure, s (default 1200)")
@@ -111,7 +112,9 @@ def build_report(outdir, settings):
     freq = sweep_grid(0.01, 3.0, settings["fig3_points"])
     if settings["fig3_points"] < 10:
         freq = np.geomspace(0.05, 1.0, settings["fig3_points"])
-    sweep3 = pitch_sweep(freq, 0.2, settings["fig3_duration"], settings["fig3_dt"])
+    with progress(total=3, desc="report: Fig. 3 pitch sweep") as bar:
+        sweep3 = pitch_sweep(freq, 0.2, settings["fig3_duration"], settings["fig3_dt"],
+                             progress=bar.update)
     plot_pitch_sweep(fig("fig03_pitch_rate_sweep.png"), sweep3, 0.2, settings["fig3_duration"])
     doc["fig3"] = {"peak_hz_linear": sweep3.peak_hz_linear, "peak_hz_nonlinear": sweep3.peak_hz_nonlinear,
                    "paper_peak_hz": {"linear": calibration.PAPER_FIG3_LINEAR_PEAK_HZ,

@@ -15,7 +15,8 @@ from kinetosis_ros.executables import NODES, PACKAGE, wrapper_source
 
 def register(subparsers):
     p = subparsers.add_parser(
-        "ros-install", help="write the ament index entry and lib/kinetosis_ros node executables",
+        "ros-install", epilog="example: kinetosis ros-install --prefix install/",
+        help="write the ament index entry and lib/kinetosis_ros node executables",
         description="Write <prefix>/share/ament_index/.../kinetosis_ros, share/kinetosis_ros "
                     "(package.xml, config, launch) and lib/kinetosis_ros/<node> wrappers, so that "
                     "`ros2 run kinetosis_ros <node>` works with AMENT_PREFIX_PATH=<prefix>.")

@@ -22,7 +22,8 @@ MODEL_CHOICES = {"nonlinear": ("nonlinear",), "linear": ("linear",), "both": ("n
 
 def register(subparsers):
     p = subparsers.add_parser(
-        "score", help="score a bag (or a directory of bags): FMSS, conflict, MSDV_z, data quality",
+        "score", epilog="example: kinetosis score bags/graph_new_seed1_lockstep_60s --plot score.png --out scored.csv",
+        help="score a bag (or a directory of bags): FMSS, conflict, MSDV_z, data quality",
         description="Score recorded flight data with the kinetosis models. PATH is a rosbag2 "
         "directory (MCAP or SQLite3), a .mcap file or a ROS 1 .bag; with --recursive a directory "
         "searched for bags. The input is sensor_msgs/Imu, or nav_msgs/Odometry plus "

@@ -44,9 +44,10 @@ example:
 
 def register(subparsers):
     p = subparsers.add_parser(
-        "simulate", help="run the IN1 and/or the paper's 6-DOF model on a motion CSV",
+        "simulate", epilog="example: kinetosis simulate examples/vertical_0p2hz.csv --model all --plot simulate.png",
+        help="run the IN1 and/or the paper's 6-DOF model on a motion CSV",
         description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("csv", metavar="FILE.csv")
+    p.add_argument("csv", metavar="FILE.csv", help="motion CSV (see the format above)")
     p.add_argument("--model", choices=MODEL_CHOICES, default="in1",
                    help="in1 (MSI %%), paper (FMSS) or all (default in1)")
     p.add_argument("--integrator", choices=sorted(INTEGRATORS), default="rk4",

@@ -161,7 +161,8 @@ def _refine_peak(model, motion, grid_hz, values, duration, dt, band, tol_hz):
 
 
 def pitch_sweep(freq_hz=None, amplitude_rad_s=0.2, duration_s=1200.0, dt_s=0.01, params=None,
-                band_hz=KINETOSIS_BAND_HZ, tol_hz=0.005, models=("linear", "nonlinear")):
+                band_hz=KINETOSIS_BAND_HZ, tol_hz=0.005, models=("linear", "nonlinear"),
+                progress=None):
     """Fig. 3: final FMSS against pitch-rate frequency, linear and nonlinear (and IN1's MSI).
 
     ``models`` may add ``"in1"`` (or drop the paper's models); the paper's models always run
@@ -179,8 +180,7 @@ def pitch_sweep(freq_hz=None, amplitude_rad_s=0.2, duration_s=1200.0, dt_s=0.01,
     run = _make_models(models, params)
     motion = pitch_motion(amplitude_rad_s)
     values = final_scores(list(run.values()), motion, freq_hz, duration_s, dt_s)
-    peaks = {name: _refine_peak(m, motion, freq_hz, values[name], duration_s, dt_s, band_hz, tol_hz)
-             for name, m in run.items()}
+    peaks = _refine_peaks(run, motion, freq_hz, values, duration_s, dt_s, band_hz, tol_hz, progress)
     nan = np.full(freq_hz.shape, np.nan)
     return SweepResult(freq_hz, values.get("linear", nan), values.get("nonlinear", nan),
                        peaks.get("linear", np.nan), peaks.get("nonlinear", np.nan),
@@ -205,7 +205,8 @@ class VerticalSweepResult:
 
 
 def vertical_sweep(freq_hz=None, amplitude_mps2=1.0, duration_s=7200.0, dt_s=0.02,
-                   models=("nonlinear", "in1"), band_hz=VERTICAL_BAND_HZ, tol_hz=0.005):
+                   models=("nonlinear", "in1"), band_hz=VERTICAL_BAND_HZ, tol_hz=0.005,
+                   progress=None):
     """Final score after ``duration_s`` of vertical oscillation at each frequency.
 
     The classic vertical-motion result (O'Hanlon & McCauley 1974; Bos & Bles 1998) puts the
@@ -217,9 +218,21 @@ def vertical_sweep(freq_hz=None, amplitude_mps2=1.0, duration_s=7200.0, dt_s=0.0
     run = _make_models(models, SVCParams())
     motion = vertical_motion(amplitude_mps2)
     values = final_scores(list(run.values()), motion, freq_hz, duration_s, dt_s)
-    peaks = {name: _refine_peak(m, motion, freq_hz, values[name], duration_s, dt_s, band_hz, tol_hz)
-             for name, m in run.items()}
+    peaks = _refine_peaks(run, motion, freq_hz, values, duration_s, dt_s, band_hz, tol_hz, progress)
     return VerticalSweepResult(freq_hz, values, peaks, amplitude_mps2, duration_s, dt_s)
+
+
+def _refine_peaks(run, motion, freq_hz, values, duration_s, dt_s, band_hz, tol_hz, progress=None):
+    """Each model's refined peak; ``progress(1)`` after the grid and after each model (a sweep
+    is 1 + len(run) steps)."""
+    if progress is not None:
+        progress(1)
+    peaks = {}
+    for name, m in run.items():
+        peaks[name] = _refine_peak(m, motion, freq_hz, values[name], duration_s, dt_s, band_hz, tol_hz)
+        if progress is not None:
+            progress(1)
+    return peaks
 
 
 def _make_models(names, params):

@@ -1,0 +1,180 @@
+"""Every command's output reads right: numbers to significant digits that fit their size in text,
+typed numbers in ``--json``, an example and every default in ``--help``.
+
+The text checks run the commands a new user runs first (score of the demo bag, design, a short
+study, linearize, msdv and bos-bles on the shipped example CSV) and fail on a float printed with
+more than 6 significant digits or on an FMSS that rounds to ``0.00``; the JSON checks walk every
+document and fail on a string that parses as a number.
+"""
+import argparse
+import json
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from kinetosis_ros.cli.common import plural, sig
+from kinetosis_ros.cli.main import build_parser, main
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO_BAG = ROOT / "bags" / "graph_new_seed1_lockstep_60s"
+EXAMPLE_CSV = ROOT / "examples" / "heave_0.2hz_1ms2_10min.csv"
+
+TEXT_COMMANDS = {
+    "score": ["score", str(DEMO_BAG)],
+    "design": ["design"],
+    "study": ["study", "--seeds", "1", "--duration", "30"],
+    "linearize": ["linearize"],
+    "msdv": ["msdv", str(EXAMPLE_CSV)],
+    "bos-bles": ["bos-bles", str(EXAMPLE_CSV)],
+}
+FLOAT = re.compile(r"(?<![\w.])[-+]?(\d+\.\d+|\.\d+)(?:[eE][-+]?\d+)?(?![\w.])")
+STRING_FIELDS = {"bag", "topic", "csv", "path", "plot", "out", "version", "hardware_id", "input"}
+"""JSON keys whose values are text even when they look like a number (names, paths)."""
+
+
+def run(capsys, argv):
+    code = main(argv)
+    out = capsys.readouterr()
+    assert code in (0, 1), out.err
+    return out.out
+
+
+def significant_digits(token):
+    mantissa = re.split(r"[eE]", token.lstrip("+-"))[0]
+    digits = mantissa.replace(".", "").lstrip("0")
+    return len(digits)
+
+
+def long_floats(text):
+    return [m.group(0) for m in FLOAT.finditer(text) if significant_digits(m.group(0)) > 6]
+
+
+def numeric_strings(doc, path="$"):
+    """(path, value) of every string in ``doc`` that parses as a number, outside STRING_FIELDS."""
+    found = []
+    if isinstance(doc, dict):
+        for key, value in doc.items():
+            if key not in STRING_FIELDS:
+                found += numeric_strings(value, f"{path}.{key}")
+    elif isinstance(doc, list):
+        for i, value in enumerate(doc):
+            found += numeric_strings(value, f"{path}[{i}]")
+    elif isinstance(doc, str):
+        try:
+            float(doc)
+        except ValueError:
+            return found
+        found.append((path, doc))
+    return found
+
+
+@pytest.mark.parametrize("value, text", [
+    (0.00155237, "0.00155"), (0.00197, "0.00197"), (24.507306714674172, "24.5"),
+    (0.4948600701420148, "0.495"), (0.2, "0.200"), (0.09996, "0.100"), (99.96, "100"),
+    (1234.7, "1235"), (-0.3, "-0.300"), (1.5e-6, "1.50e-06"), (0.0, "0.00"),
+    (float("nan"), "n/a"), (None, "n/a")])
+def test_sig_keeps_three_significant_digits(value, text):
+    assert sig(value) == text
+
+
+def test_plural():
+    assert plural(1, "bag") == "1 bag" and plural(2, "bag") == "2 bags"
+
+
+def test_the_checks_catch_what_they_are_for():
+    """The detectors themselves: a raw float and a numeric string are found."""
+    assert long_floats("reduction 0.4948600701420148 and 24.5 %") == ["0.4948600701420148"]
+    assert numeric_strings({"values": {"rate_hz": "100", "input": "imu"}}) == [
+        ("$.values.rate_hz", "100")]
+
+
+@pytest.mark.parametrize("command", sorted(TEXT_COMMANDS))
+def test_text_output_has_no_unformatted_float(command, capsys):
+    text = run(capsys, TEXT_COMMANDS[command])
+    assert text.strip()
+    assert long_floats(text) == [], text
+    assert not re.search(r"\{'|': ", text), f"a Python dict in the text output:\n{text}"
+
+
+@pytest.mark.parametrize("command", sorted(TEXT_COMMANDS))
+def test_json_output_has_numbers_as_numbers(command, capsys):
+    doc = json.loads(run(capsys, TEXT_COMMANDS[command] + ["--json"]))
+    assert numeric_strings(doc) == []
+
+
+def test_score_prints_fmss_to_three_significant_digits(capsys):
+    """The demo bag's FMSS are ~0.0016 / 0.0020: the table must tell them apart, not print
+    '0.002' for both (or '0.00')."""
+    doc = json.loads(run(capsys, ["score", str(DEMO_BAG), "--json"]))
+    text = run(capsys, ["score", str(DEMO_BAG)])
+    for model, value in doc["fmss_final"].items():
+        assert value > 0
+        row = next(line for line in text.splitlines() if f" {model} " in line)
+        cells = [c.strip() for c in row.split("│") if c.strip()]
+        final = cells[2]
+        assert final == sig(value), (row, value)
+        assert math.isclose(float(final), value, rel_tol=5e-3)
+
+
+def test_score_recursive_says_one_bag(capsys):
+    text = run(capsys, ["score", str(DEMO_BAG.parent), "--recursive"])
+    assert re.search(r"kinetosis score: \d+ bags?\b", text)
+    count = int(re.search(r"kinetosis score: (\d+) bag", text).group(1))
+    assert ("1 bag" in text and "1 bags" not in text) if count == 1 else f"{count} bags" in text
+
+
+def test_score_lists_what_it_wrote_and_force_replaces(tmp_path, capsys):
+    out, plot = tmp_path / "scored.csv", tmp_path / "score.png"
+    doc = json.loads(run(capsys, ["score", str(DEMO_BAG), "--out", str(out), "--plot", str(plot),
+                                  "--json"]))
+    assert doc["written"] == [str(out), str(plot)] and out.stat().st_size and plot.stat().st_size
+    assert main(["score", str(DEMO_BAG), "--out", str(out)]) == 2
+    assert "--force" in capsys.readouterr().err
+    out.write_text("old")
+    assert main(["score", str(DEMO_BAG), "--out", str(out), "--force"]) == 0
+    assert f"kinetosis score: wrote {out}" in capsys.readouterr().err
+    assert out.read_text() != "old" and out.stat().st_size > 1000
+
+
+def test_graph_diagnostics_are_typed():
+    """graph --json reads the recorded /diagnostics through typed_diagnostic_values: the
+    estimator's rate is a number, not "100"."""
+    from kinetosis_ros.cli.graph import read_bag_summary
+    from kinetosis_ros.io.ros_messages import typed_diagnostic_value
+
+    info = read_bag_summary(DEMO_BAG)
+    values = info["diagnostics"]["kinetosis_estimator: input"]["values"]
+    assert isinstance(values["rate_hz"], (int, float)) and values["rate_hz"] > 0
+    assert isinstance(values["gaps"], int)
+    assert numeric_strings(info["diagnostics"]) == []
+    assert typed_diagnostic_value("ok", "true") is True
+    assert typed_diagnostic_value("fmss", "nan") != typed_diagnostic_value("fmss", "nan")
+    assert typed_diagnostic_value("worst_seat", "12") == "12"
+    assert typed_diagnostic_value("input", "imu") == "imu"
+
+
+def _parsers(parser, name="kinetosis"):
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub_name, sub in action.choices.items():
+                yield from _parsers(sub, f"{name} {sub_name}")
+    yield name, parser
+
+
+def test_every_help_has_an_example_and_shows_every_default():
+    parsers = list(_parsers(build_parser()))
+    assert len(parsers) > 15
+    for name, parser in parsers:
+        text = parser.format_help()
+        example = re.compile(r"examples?:\s+kinetosis ")
+        assert parser.epilog and example.search(parser.epilog), name
+        assert example.search(text), name
+        assert "%%" not in text and "%(" not in text, name
+        for action in parser._actions:
+            assert action.help is not None, (name, action.dest)
+            if action.help is argparse.SUPPRESS or not action.option_strings:
+                continue
+            if not any(action.default is v for v in (None, False, True, argparse.SUPPRESS)):
+                assert "default" in action.help, (name, action.option_strings)
