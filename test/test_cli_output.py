@@ -178,3 +178,15 @@ def test_every_help_has_an_example_and_shows_every_default():
                 continue
             if not any(action.default is v for v in (None, False, True, argparse.SUPPRESS)):
                 assert "default" in action.help, (name, action.option_strings)
+
+
+@pytest.mark.parametrize("argv", [["design"], ["linearize"]])
+def test_commands_list_the_files_they_wrote(argv, tmp_path, capsys):
+    """Text: 'kinetosis CMD: wrote FILE' on stderr at the end; --json: a "written" list."""
+    plot = tmp_path / "a.png"
+    assert main(argv + ["--plot", str(plot)]) == 0
+    assert f"kinetosis {argv[0]}: wrote {plot}" in capsys.readouterr().err
+    assert plot.stat().st_size > 0
+    plot.unlink()
+    assert main(argv + ["--plot", str(plot), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["written"] == [str(plot)]

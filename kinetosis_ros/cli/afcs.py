@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress, sig
+from kinetosis_ros.cli.common import emit_json, progress, sig, wrote
 from kinetosis_ros.contract import AXES, PRESET_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight.acah import ADS33_LIMITS, UnmodelledDynamics, sensitivity_db
@@ -208,7 +208,7 @@ def cmd_design(args):
     doc = design_document(design, _unmodelled_from_args(args))
     if args.plot:
         plot_sensitivity(args.plot, [design])
-        doc["plot"] = args.plot
+        doc["plot"] = wrote(args.plot, doc)
     if args.json:
         emit_json(doc)
         return 0
@@ -319,7 +319,7 @@ def cmd_study(args):
         doc["sensitivity"] = turbulence_sensitivity(args.seeds, args.duration, args.dt)
     if args.plot:
         plot_fmss_traces(args.plot, run)
-        doc["plot"] = args.plot
+        doc["plot"] = wrote(args.plot, doc)
     if args.json:
         emit_json(doc)
         return 0
@@ -473,10 +473,10 @@ def cmd_drb_sweep(args):
                         progress=lambda s: bar.update(round(s)))
     if args.plot:
         plot_drb_sweep(args.plot, doc)
-        doc["plot"] = args.plot
+        doc["plot"] = wrote(args.plot, doc)
     if args.plot_slope:
         plot_drb_sweep(args.plot_slope, doc, slope=True)
-        doc["plot_slope"] = args.plot_slope
+        doc["plot_slope"] = wrote(args.plot_slope, doc)
     if args.json:
         emit_json(doc)
         return 0

@@ -73,9 +73,23 @@ def plural(count, word, plural_word=None):
     return f"{count} {word if count == 1 else (plural_word or word + 's')}"
 
 
-def report_written(command, paths, stream=None):
-    """List the files a command wrote, one line each on stderr (the end of its text output)."""
+WRITTEN = []
+"""The files the running command wrote (``wrote``); ``kinetosis`` lists them on stderr at the end."""
+
+
+def wrote(path, doc=None):
+    """Record that the command wrote ``path`` (listed at its end; and in ``doc["written"]``,
+    the ``--json`` document, when given). Returns ``path`` as text."""
+    path = str(path)
+    WRITTEN.append(path)
+    if doc is not None:
+        doc.setdefault("written", []).append(path)
+    return path
+
+
+def report_written(command, stream=None):
+    """List the files the command wrote (``wrote``), one line each on stderr, and forget them."""
     stream = stream or sys.stderr
-    for path in paths:
-        if path:
-            print(f"kinetosis {command}: wrote {path}", file=stream)
+    for path in dict.fromkeys(WRITTEN):
+        print(f"kinetosis {command}: wrote {path}", file=stream)
+    WRITTEN.clear()

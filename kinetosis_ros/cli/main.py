@@ -73,8 +73,13 @@ def main(argv=None):
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
+    from kinetosis_ros.cli.common import WRITTEN, report_written
+
+    WRITTEN.clear()
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        report_written(args.command)
+        return code
     except InputError as exc:
         print(f"kinetosis {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress
+from kinetosis_ros.cli.common import emit_json, progress, wrote
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.tables import read_csv_columns
 from kinetosis_ros.models import calibration
@@ -112,7 +112,7 @@ def cmd_linearize(args):
     }
     if args.plot:
         plot_bode(args.plot, params)
-        doc["plot"] = args.plot
+        doc["plot"] = wrote(args.plot, doc)
     if args.json:
         emit_json(doc)
     else:
@@ -201,7 +201,7 @@ def cmd_pitch_sweep(args):
     doc.update(amplitude_rad_s=args.amplitude, duration_s=args.duration, dt_s=args.dt)
     if args.plot:
         plot_pitch_sweep(args.plot, result, args.amplitude, args.duration)
-        doc["plot"] = args.plot
+        doc["plot"] = wrote(args.plot, doc)
     if args.json:
         emit_json(doc)
     else:
@@ -238,7 +238,7 @@ def cmd_vertical_sweep(args):
         doc["msi_in1_pct"] = result.scores["in1"]
     if args.plot:
         plot_vertical_sweep(args.plot, result)
-        doc["plot"] = args.plot
+        doc["plot"] = wrote(args.plot, doc)
     if args.json:
         emit_json(doc)
     else:
@@ -364,7 +364,7 @@ def cmd_bos_bles(args):
         figures.caption(fig, f"{args.csv}: vertical acceleration, {doc['duration_s']:g} s; MSI = "
                         "percentage of unadapted people who would vomit.")
         figures.save(fig, args.plot)
-        doc["plot"] = args.plot
+        doc["plot"] = wrote(args.plot, doc)
     if args.json:
         emit_json(doc)
     else:

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress, sig
+from kinetosis_ros.cli.common import emit_json, progress, sig, wrote
 from kinetosis_ros.errors import InputError
 
 QUICK = {"duration": 30.0, "seeds": 1, "sweep_seeds": 1, "fig3_points": 4, "fig3_dt": 0.05,
@@ -69,6 +69,8 @@ def cmd_report(args):
     from kinetosis_ros.io.html_report import report_page, write_replacing
 
     write_replacing(os.path.join(args.outdir, "report.html"), report_page(doc, markdown, args.outdir))
+    for name in [*doc["figures"].values(), "report.md", "report.html", "report.json"]:
+        wrote(os.path.join(args.outdir, name), doc)
     if args.json:
         emit_json(doc)
     else:

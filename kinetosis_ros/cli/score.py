@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from kinetosis_ros.cli.common import plural, report_written, sig
+from kinetosis_ros.cli.common import plural, sig, wrote
 from kinetosis_ros.errors import InputError
 
 MODEL_CHOICES = {"nonlinear": ("nonlinear",), "linear": ("linear",), "both": ("nonlinear", "linear"),
@@ -137,14 +137,15 @@ def run_single(args, options):
     for key in ("plot", "html"):
         if getattr(args, key):
             summary[key] = str(getattr(args, key))
-    summary["written"] = [str(f) for f in (args.out, args.plot, args.html) if f]
+    for path in (args.out, args.plot, args.html):
+        if path:
+            wrote(path, summary)
     if args.json:
         from kinetosis_ros.cli.common import emit_json
 
         emit_json(summary)
     else:
         print_summary(summary)
-    report_written("score", [args.out, args.plot, args.html])
     for note in summary["quality"]["notes"]:
         print(f"kinetosis score: note: {note}", file=sys.stderr)
     if summary["quality"].get("warning"):
@@ -266,10 +267,11 @@ def run_recursive(args, options):
         emit_json({"bags": rows, "scored": sum("error" not in r for r in rows),
                    "failed": sum("error" in r for r in rows),
                    "partial": sum(bool(r.get("partial")) for r in rows),
-                   "written": [str(args.html)] if args.html else []})
+                   "written": [wrote(args.html)] if args.html else []})
     else:
+        if args.html:
+            wrote(args.html)
         print_table(rows, options.models)
-    report_written("score", [args.html])
     failed = [r for r in rows if "error" in r]
     for r in failed:
         print(f"kinetosis score: {r['bag']}: not scored: {r['error']}", file=sys.stderr)

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, matplotlib_pyplot, progress
+from kinetosis_ros.cli.common import emit_json, matplotlib_pyplot, progress, wrote
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.tables import read_csv_columns
 from kinetosis_ros.models.frames import head_inputs_from_rates
@@ -130,7 +130,7 @@ def cmd_simulate(args):
         doc = {**docs[args.model], **common}
     if args.plot:
         plot_simulation(args.plot, series.t_s - series.t_s[0], runs, args.csv)
-        doc["plot"] = args.plot
+        doc["plot"] = wrote(args.plot, doc)
     if args.json:
         emit_json(doc)
     else:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress, sig
+from kinetosis_ros.cli.common import emit_json, progress, sig, wrote
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.cli.afcs import _add_unmodelled_args, _unmodelled_from_args
 from kinetosis_ros.contract import AXES
@@ -112,10 +112,10 @@ def cmd_synthesize(args):
     if args.pareto:
         doc["pareto"] = core.pareto(problem, evaluator)
         plot_pareto(args.pareto, doc["pareto"], doc)
-        doc["pareto"]["plot"] = args.pareto
+        doc["pareto"]["plot"] = wrote(args.pareto, doc)
     if args.out:
         write_parameter_file(args.out, doc)
-        doc["out"] = args.out
+        doc["out"] = wrote(args.out, doc)
     doc["wall_s"] = time.perf_counter() - t0
     if args.json:
         emit_json(doc)
