@@ -27,11 +27,12 @@ def emit_json(document, stream=None):
     stream.flush()
 
 
-def progress(iterable=None, total=None, desc=None, disable=None):
+def progress(iterable=None, total=None, desc=None, disable=None, unit="it"):
     """A tqdm progress bar on stderr (off when stderr is not a terminal and CI is set)."""
     from tqdm.auto import tqdm
 
-    return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=disable, leave=False)
+    return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=disable, leave=False,
+                unit=unit)
 
 
 def matplotlib_pyplot():

@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from kinetosis_ros.cli.common import plural, sig, wrote
+from kinetosis_ros.cli.common import plural, progress, sig, wrote
 from kinetosis_ros.errors import InputError
 
 MODEL_CHOICES = {"nonlinear": ("nonlinear",), "linear": ("linear",), "both": ("nonlinear", "linear"),
@@ -122,7 +122,8 @@ def run_single(args, options):
                     if args.plot else None)
         tmp_html = (stack.enter_context(atomic_output(args.html, overwrite=args.force))
                     if args.html else None)
-        result = score_bag(args.path, options, sinks)
+        with progress(desc="score: messages", unit="msg") as bar:
+            result = score_bag(args.path, options, sinks, progress=_bar_update(bar))
         for sink in sinks:
             sink.close(result.summary["partial_reasons"])
         if tmp_plot is not None:
@@ -158,6 +159,14 @@ def run_single(args, options):
               file=sys.stderr)
         return 1
     return 0
+
+
+def _bar_update(bar):
+    def update(messages, total):
+        if total and bar.total != total:
+            bar.total = total
+        bar.update(messages)
+    return update
 
 
 def print_summary(s):

@@ -134,9 +134,14 @@ class BagScorer:
         self.envelopes = {}  # series key -> EnvelopeBuilder, fed every grid sample
 
     # ---- main loop ------------------------------------------------------------------------
-    def run(self) -> ScoreResult:
+    def run(self, progress=None) -> ScoreResult:
+        """Score the bag; ``progress(messages, total)`` after each chunk (total from the
+        bag's index, 0 when it has none)."""
         by_topic = {s.spec.topic: s for s in self.streams}
+        total = sum(self.bag.topics[t].count for t in self.source.topics if t in self.bag.topics)
         for chunk in self.bag.chunks(self.source.topics, self.options.chunk_size):
+            if progress is not None:
+                progress(len(chunk), total)
             for topic, stream in by_topic.items():
                 items = [item for item in chunk if item[0] == topic]
                 if items:
@@ -426,13 +431,14 @@ def _concat_decoded(batches):
         np.concatenate([b.status for b in batches]))
 
 
-def score_bag(path, options: ScoreOptions = ScoreOptions(), sinks=()) -> ScoreResult:
-    """Score one bag; see :class:`ScoreOptions`. Raises InputError on bad input."""
+def score_bag(path, options: ScoreOptions = ScoreOptions(), sinks=(), progress=None) -> ScoreResult:
+    """Score one bag; see :class:`ScoreOptions` and :meth:`BagScorer.run` for ``progress``.
+    Raises InputError on bad input."""
     with open_bag(path) as bag:
         scorer = BagScorer(bag, options, sinks)
         for sink in scorer.sinks:
             sink.open(list(scorer.models))
-        return scorer.run()
+        return scorer.run(progress)
 
 
 def summary_row(path, options: ScoreOptions = ScoreOptions()):
