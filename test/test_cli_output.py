@@ -190,3 +190,16 @@ def test_commands_list_the_files_they_wrote(argv, tmp_path, capsys):
     plot.unlink()
     assert main(argv + ["--plot", str(plot), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["written"] == [str(plot)]
+
+
+def test_score_reports_progress_over_the_bags_messages():
+    """score's progress bar is fed by score_bag: every message counted once, against the
+    bag's index."""
+    from kinetosis_ros.io.scoring import ScoreOptions, score_bag
+
+    calls = []
+    score_bag(DEMO_BAG, ScoreOptions(chunk_size=1000, models=("nonlinear",)),
+              progress=lambda n, total: calls.append((n, total)))
+    total = calls[0][1]
+    assert len(calls) > 3 and total > 1000
+    assert sum(n for n, _ in calls) == total and all(t == total for _, t in calls)
