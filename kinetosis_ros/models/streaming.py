@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 
-from kinetosis_ros.contract import MODEL_NAMES
+from kinetosis_ros.contract import IN1_MODEL, MODEL_NAMES
+from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import head_inputs_from_imu
 from kinetosis_ros.models.online import OneSampleStep
 from kinetosis_ros.models.parameters import SVCParams
@@ -40,10 +41,13 @@ class StreamingEstimator:
     cabin : :class:`~kinetosis_ros.models.cabin.Cabin`, optional
         Also every seat: accepted samples (filled ones too) are buffered for a
         :class:`~kinetosis_ros.models.cabin.LiveCabin`, run by :meth:`flush_seats`.
+    in1 : bool
+        Also the IN1 model (MSI %): accepted samples are buffered the same way for a
+        :class:`LiveIN1`, run by :meth:`flush_in1` (the paper's one-sample hot path is unchanged).
     """
 
     def __init__(self, models=MODEL_NAMES, sample_rate_hz=0.0, max_gap_s=1.0, params=None,
-                 fast=True, cabin=None):
+                 fast=True, cabin=None, in1=False):
         self.params = params or SVCParams()
         self.model_names = tuple(models)
         self.models = {m: make_model(m, self.params) for m in self.model_names}
@@ -68,6 +72,8 @@ class StreamingEstimator:
         self._fast = None
         self.cabin = cabin
         self._seats = None          # LiveCabin, once the nominal rate is known
+        self.in1 = bool(in1)
+        self._in1 = None            # LiveIN1, once the nominal rate is known
 
     def warm_up(self):
         """Run the models once on a level-hover sample and discard the result.
@@ -150,8 +156,8 @@ class StreamingEstimator:
         if len(self._pending) != 1 or self.fast is None or not self.fast.usable(self.states):
             return None
         stamp, s, w, q = self._pending.pop()
-        if self.cabin is not None:
-            self.seats.add(stamp, s, w, q)
+        for chunked in self.chunked:
+            chunked.add(stamp, s, w, q)
         step = self.fast.step(s, w, q, self.states)
         if not all(map(math.isfinite, (v for c, *rest in step.values() for v in (*c, *rest)))):
             # Output guard: never publish NaN; the array path restarts the model (flush).
@@ -192,9 +198,10 @@ class StreamingEstimator:
 
     def _restart(self):
         self.flush()
-        if self._seats is not None:
-            self._seats.flush()       # the seats' last values before the restart stay readable
-            self._seats.restart()
+        for chunked in (self._seats, self._in1):
+            if chunked is not None:
+                chunked.flush()       # the last values before the restart stay readable
+                chunked.restart()
         self.states = {m: None for m in self.model_names}
         self.counts["restarts"] += 1
 
@@ -221,6 +228,22 @@ class StreamingEstimator:
             self._seats = LiveCabin(self.cabin, self.dt_s, self.model_names, self.params)
         return self._seats
 
+    @property
+    def live_in1(self):
+        """The :class:`LiveIN1` (None without IN1 or before the nominal rate is known)."""
+        if self._in1 is None and self.in1 and self.dt_s is not None:
+            self._in1 = LiveIN1(self.dt_s)
+        return self._in1
+
+    @property
+    def chunked(self):
+        """The streams fed accepted samples to run in chunks: the seats, IN1."""
+        return tuple(c for c in (self.seats, self.live_in1) if c is not None)
+
+    def flush_in1(self):
+        """Run IN1 on the samples processed since the last call; returns :meth:`LiveIN1.flush`."""
+        return None if self.live_in1 is None else self.live_in1.flush()
+
     def flush_seats(self):
         """Run the seats on the samples processed since the last call; returns
         :attr:`LiveCabin.last <kinetosis_ros.models.cabin.LiveCabin.flush>` or None."""
@@ -243,9 +266,9 @@ class StreamingEstimator:
         s = np.stack([x[1] for x in self._pending])
         w = np.stack([x[2] for x in self._pending])
         q = np.stack([x[3] for x in self._pending])
-        if self.cabin is not None:
+        for chunked in self.chunked:
             for sample in self._pending:
-                self.seats.add(*sample)
+                chunked.add(*sample)
         self._pending = []
         inputs = head_inputs_from_imu(s, w, q, g=self.params.g_mps2)
         out = {"stamp_ns": stamp}
@@ -262,6 +285,63 @@ class StreamingEstimator:
             self.last[name] = (int(stamp[-1]), result.conflict_head[-1], float(result.fmss[-1]),
                                float(drive[-1]))
         self.counts["processed"] += len(stamp)
+        return out
+
+
+class LiveIN1:
+    """The IN1 model (MSI %) on a live, one-sample-at-a-time IMU stream, run in chunks.
+
+    Like :class:`~kinetosis_ros.models.cabin.LiveCabin`: accepted samples (REP-145, base_link
+    FLU / ENU) are buffered by :meth:`add` and run through the batched IN1 kernel with its
+    state passed on by :meth:`flush`; chunking changes only when the outputs appear (tested
+    equal to one offline run).  :meth:`restart` starts over adapted to the next sample.
+    """
+
+    def __init__(self, dt_s, params=None):
+        from kinetosis_ros.models.parameters import IN1Params
+
+        self.dt_s = float(dt_s)
+        self.params = params or IN1Params()
+        self.model = make_model(IN1_MODEL, self.params)
+        self.last = None      # (stamp_ns, MSI %, |dv|, P h) of the last sample run
+        self.restarts = 0     # chunks dropped because the model diverged
+        self.restart()
+
+    def restart(self):
+        self._samples = []
+        self.state = None
+
+    def add(self, stamp_ns, specific_force_flu, angular_velocity_flu, orientation_xyzw):
+        self._samples.append((int(stamp_ns), specific_force_flu, angular_velocity_flu,
+                              orientation_xyzw))
+
+    @property
+    def pending(self):
+        return len(self._samples)
+
+    def flush(self):
+        """Run the buffered samples.  Returns ``{"stamp_ns": (N,), "msi_pct", "norm", "drive":
+        (N,), "conflict": (N, 3)}`` (y, z of ``kinetosis/msi/in1``: |dv|, ``P h``) or None."""
+        if not self._samples:
+            return None
+        stamp = np.fromiter((x[0] for x in self._samples), dtype=np.int64,
+                            count=len(self._samples))
+        s, w, q = (np.array([x[i] for x in self._samples], dtype=float) for i in (1, 2, 3))
+        self._samples = []
+        try:
+            result = self.model.simulate(head_inputs_from_imu(s, w, q, g=self.params.g_mps2),
+                                         self.dt_s, self.state)
+        except InputError:     # diverged on motion far outside physics: start over, counted
+            self.restarts += 1
+            self.state = None
+            return None
+        self.state = result.state
+        sev = self.params.severity
+        norm = np.linalg.norm(result.conflict_head, axis=-1)
+        out = {"stamp_ns": stamp, "msi_pct": result.msi_pct, "norm": norm,
+               "drive": sev.P * hill(norm, sev.b_mps2, sev.n), "conflict": result.conflict_head}
+        self.last = (int(stamp[-1]), float(out["msi_pct"][-1]), float(norm[-1]),
+                     float(out["drive"][-1]))
         return out
 
 

@@ -28,6 +28,15 @@ base_link), every seat too, moved from the IMU by rigid-body kinematics
 * a ``kinetosis_estimator: cabin`` status in ``/diagnostics``: the worst seat's name and FMSS
   (level against the thresholds) and every seat's FMSS per model.
 
+With ``in1`` in ``models``, the published IN1 model too (:class:`~kinetosis_ros.models.streaming.
+LiveIN1`), in chunks of ``seat_period_s`` of input stamps through the batched IN1 kernel (the
+paper's models keep their one-sample path), one message per sample, stamped with the sample:
+
+* ``kinetosis/msi/in1``: ``geometry_msgs/Vector3Stamped`` with ``x`` = MSI (%), ``y`` = |dv|
+  (m/s^2), ``z`` = the Hill drive ``P h`` (P = 85 %), as ``kinetosis score``'s result bags;
+* ``kinetosis/conflict/in1``: IN1's conflict dv in base_link, m/s^2;
+* a ``kinetosis_estimator: msi in1`` status in ``/diagnostics``: the latest MSI.
+
 Streaming: the models run chunk by chunk with their state passed on (NonlinearSVC's per-step
 kernel is numba-compiled when numba is installed).  The models assume uniform sampling at the
 nominal rate (parameter ``sample_rate_hz``, or the median of the first intervals): a missing
@@ -50,9 +59,10 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
     import numpy as np
     from rclpy.node import Node
 
-    from kinetosis_ros.contract import (FRAME_BODY, MODEL_NAMES, TOPIC_ACCEL, TOPIC_CONFLICT,
-                                        TOPIC_DIAGNOSTICS, TOPIC_FMSS, TOPIC_IMU, TOPIC_ODOM,
-                                        seat_topic)
+    from kinetosis_ros.contract import (FRAME_BODY, IN1_MODEL, MODEL_NAMES, SCORED_MODEL_NAMES,
+                                        TOPIC_ACCEL, TOPIC_CONFLICT, TOPIC_DIAGNOSTICS,
+                                        TOPIC_FMSS, TOPIC_IMU, TOPIC_ODOM, model_topic,
+                                        score_topic, seat_topic)
     from kinetosis_ros.errors import InputError
     from kinetosis_ros.io.cdr import Vector3StampedCdr, cdr_header_frame_id, imu_from_cdr
     from kinetosis_ros.io.ros_messages import imu_to_arrays
@@ -124,7 +134,9 @@ class KinetosisEstimator(Node):
         depth = declare(self, "qos_depth", 1000, "queue depth of inputs and outputs",
                         low=1, high=100000)
         models = [m for m in declare(self, "models", list(MODEL_NAMES),
-                                     "models to run: nonlinear, linear") if m]
+                                     "models to run: nonlinear, linear (the paper's, "
+                                     "per sample), in1 (IN1's MSI, in chunks of "
+                                     "seat_period_s)") if m]
         rate = declare(self, "sample_rate_hz", 0.0, "nominal input rate, Hz (0 = from the "
                        "median of the first intervals)", low=0.0, high=100000.0)
         max_gap = declare(self, "max_gap_s", 1.0, "longest gap bridged by holding the last "
@@ -151,18 +163,22 @@ class KinetosisEstimator(Node):
                               "input stamps (node clock while no input arrives)",
                               low=0.01, high=3600.0)
         for m in models:
-            if m not in MODEL_NAMES:
-                raise InputError(f"models: unknown model {m!r}; choose from {MODEL_NAMES}")
+            if m not in SCORED_MODEL_NAMES:
+                raise InputError(f"models: unknown model {m!r}; choose from "
+                                 f"{SCORED_MODEL_NAMES}")
+        run_in1 = IN1_MODEL in models
+        models = [m for m in models if m != IN1_MODEL]
         cabin_file = declare(self, "cabin_file", "", "cabin YAML (seats and IMU position, "
                              "base_link m; e.g. config/cabin.yaml): also every seat; '' = none")
-        self.seat_period_s = declare(self, "seat_period_s", 0.1, "with a cabin: seat outputs "
-                                     "every this many s of input stamps", low=0.001, high=3600.0)
+        self.seat_period_s = declare(self, "seat_period_s", 0.1, "with a cabin or in1: seat "
+                                     "and IN1 outputs every this many s of input stamps (run "
+                                     "in chunks)", low=0.001, high=3600.0)
         cabin = None
         if cabin_file:
             from kinetosis_ros.io.cabin import load_cabin
 
             cabin = load_cabin(cabin_file)
-        self.core = StreamingEstimator(models, rate, max_gap, cabin=cabin)
+        self.core = StreamingEstimator(models, rate, max_gap, cabin=cabin, in1=run_in1)
         self.core.warm_up()
         qos_in = qos_named(input_qos, depth)
         qos_out = reliable_qos(depth)
@@ -182,6 +198,9 @@ class KinetosisEstimator(Node):
         self.pub_seat = {(seat, m): self.create_publisher(Vector3Stamped, seat_topic(seat, m),
                                                           qos_out)
                          for seat in (cabin.names if cabin else ()) for m in models}
+        self.pub_in1 = (self.create_publisher(Vector3Stamped, score_topic(IN1_MODEL), qos_out),
+                        self.create_publisher(Vector3Stamped, model_topic("conflict", IN1_MODEL),
+                                              qos_out)) if run_in1 else None
         self._next_seat_ns = None
         if self.input_kind == "imu":
             # raw: the callback gets the CDR bytes and decodes the few fields it needs
@@ -289,9 +308,10 @@ class KinetosisEstimator(Node):
                 self._publish_one(*one)
             else:
                 self._publish(self.core.flush())
-        if self.pub_seat and self._seat_due(stamp):
+        if (self.pub_seat or self.pub_in1) and self._seat_due(stamp):
             self._publish(self.core.flush())
             self._publish_seats(self.core.flush_seats())
+            self._publish_in1(self.core.flush_in1())
 
     def _seat_due(self, stamp):
         period = int(round(self.seat_period_s * 1e9))
@@ -313,6 +333,18 @@ class KinetosisEstimator(Node):
                 self.pub_seat[(seat, m)].publish(encode(stamp, float(out["fmss"][m][i]),
                                                         float(out["norm"][m][i]),
                                                         float(out["drive"][m][i])))
+
+    def _publish_in1(self, out):
+        """IN1's chunk, one message per sample: MSI (%), |dv|, P h; and the conflict."""
+        if out is None:
+            return
+        encode = self._cdr_out.encode
+        pub_msi, pub_conflict = self.pub_in1
+        for stamp, msi, norm, drive, c in zip(out["stamp_ns"].tolist(), out["msi_pct"].tolist(),
+                                              out["norm"].tolist(), out["drive"].tolist(),
+                                              out["conflict"].tolist()):
+            pub_msi.publish(encode(stamp, msi, norm, drive))
+            pub_conflict.publish(encode(stamp, *c))
 
     # -- outputs ------------------------------------------------------------------------------
     def _publish_one(self, stamp, step):
@@ -391,6 +423,8 @@ class KinetosisEstimator(Node):
                  "fmss_warn": self.fmss_warn, "fmss_error": self.fmss_error}))
         if self.pub_seat:
             statuses.append(self._cabin_status(build_diagnostic_status))
+        if self.pub_in1:
+            statuses.append(self._in1_status(build_diagnostic_status))
         self.pub_diag.publish(build_diagnostic_array(self.types, int(stamp_ns), statuses))
 
     def _cabin_status(self, build_diagnostic_status):
@@ -415,13 +449,31 @@ class KinetosisEstimator(Node):
         return build_diagnostic_status(self.types, "kinetosis_estimator: cabin", level,
                                        f"worst seat {name}: FMSS {fmss:.3g}", values)
 
+    def _in1_status(self, build_diagnostic_status):
+        """IN1's latest MSI (%): informational (the FMSS thresholds do not apply to MSI)."""
+        from kinetosis_ros.io.ros_messages import DIAG_OK, DIAG_WARN
+
+        live = self.core.live_in1
+        if live is None or live.last is None:
+            return build_diagnostic_status(self.types, "kinetosis_estimator: msi in1", DIAG_WARN,
+                                           "no IN1 output yet", {"msi_pct": 0.0})
+        stamp, msi, norm, _ = live.last
+        level = DIAG_WARN if live.restarts else DIAG_OK
+        message = f"MSI {msi:.3g} %" + (f"; {live.restarts} chunk(s) dropped (IN1 diverged)"
+                                       if live.restarts else "")
+        return build_diagnostic_status(self.types, "kinetosis_estimator: msi in1", level, message,
+                                       {"msi_pct": msi, "conflict_norm_mps2": norm,
+                                        "stamp_s": stamp * 1e-9, "restarts": live.restarts})
+
     def close(self):
         """Run (and, while the context is up, publish) the samples still batched."""
         out = self.core.flush()
         seats = self.core.flush_seats() if self.pub_seat else None
+        in1 = self.core.flush_in1() if self.pub_in1 else None
         if self.context.ok():
             self._publish(out)
             self._publish_seats(seats)
+            self._publish_in1(in1)
 
 
 def main(args=None):
