@@ -130,3 +130,50 @@ def spin_until(node, predicate, timeout_s, context=None):
     finally:
         executor.remove_node(node)
         executor.shutdown()
+
+
+# ---------------------------------------------------------------------------------------------
+# The real ros2 command line (ros2 run / node / topic / param / pkg), for tests that prove the
+# nodes work with it.  The PyPI ROS 2 wheels do not include it; its pure-Python sources are in
+# ../shared/vendor next to the clone (docs: that folder's README).  Absent: the tests skip.
+# ---------------------------------------------------------------------------------------------
+REPO_ROOT = Path(__file__).resolve().parents[1]
+ROS2CLI_TARBALL = REPO_ROOT.parent / "shared" / "vendor" / "ros2cli-jazzy-src.tar.gz"
+ROS2CLI_PACKAGES = ("ros2cli", "ros2pkg", "ros2run", "rrp", "ros2topic", "ros2node", "ros2param")
+ROS2CLI_DEPENDENCIES = ("packaging", "psutil", "netifaces", "catkin_pkg", "pyyaml")
+
+
+def _ros2_executable():
+    return Path(sys.executable).with_name("ros2")
+
+
+@pytest.fixture(scope="session")
+def ros2_cli(tmp_path_factory):
+    """Path of a working ``ros2`` executable in this interpreter's environment.
+
+    Installs the vendored ros2cli sources into the environment once (pip, no deps for the
+    vendored packages) when ``ros2`` is not there yet; skips, saying why, when the tarball is
+    absent or the installation fails.
+    """
+    import subprocess
+    import tarfile
+
+    ros2 = _ros2_executable()
+    if not ros2.exists():
+        if not ROS2CLI_TARBALL.exists():
+            pytest.skip(f"the real ros2 CLI is not installed and its sources are absent "
+                        f"({ROS2CLI_TARBALL} not found; see ../shared/vendor/README.md)")
+        src = tmp_path_factory.mktemp("ros2cli")
+        with tarfile.open(ROS2CLI_TARBALL) as tar:
+            tar.extractall(src, filter="data")
+        pip = [sys.executable, "-m", "pip", "install", "-q"]
+        steps = [pip + list(ROS2CLI_DEPENDENCIES)]
+        steps += [pip + ["--no-deps", str(src / p)] for p in ROS2CLI_PACKAGES]
+        for argv in steps:
+            done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+            if done.returncode != 0:
+                pytest.skip(f"could not install the ros2 CLI ({' '.join(argv[-2:])}): "
+                            f"{done.stderr.strip()[-400:]}")
+    if not ros2.exists():
+        pytest.skip(f"pip installed ros2cli but {ros2} does not exist")
+    return ros2

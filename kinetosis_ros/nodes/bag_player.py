@@ -51,8 +51,8 @@ TICK_S = 0.001
 class BagPlayer(Node):
     """Publishes a bag (see module docstring)."""
 
-    def __init__(self):
-        super().__init__("bag_player")
+    def __init__(self, **node_kwargs):
+        super().__init__("bag_player", **node_kwargs)
         self.bag_path = declare(self, "bag", "", "bag to play: rosbag2 directory, .mcap or .bag")
         self.rate = declare(self, "rate", 1.0, "playback speed factor", low=1e-3, high=1e4)
         self.loop = declare(self, "loop", False, "start again at the end of the bag")

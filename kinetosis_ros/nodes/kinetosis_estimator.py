@@ -46,6 +46,10 @@ less than half a nominal interval after the last one (input faster than the nomi
 dropped; an IMU frame_id other than ``imu_frame_id`` is used as is, but counted.  Every such
 event is counted and reported in the diagnostics, with its count in the period's message and
 WARN/ERROR level (:data:`INPUT_EVENTS`), never silently absorbed.
+
+Parameters: ``fmss_warn``, ``fmss_error`` (fmss_warn <= fmss_error), ``publish_every`` and
+``batch_size`` take effect when set on the running node (``ros2 param set``); every other
+parameter is read-only (refused with the reason, see :mod:`kinetosis_ros.nodes.parameters`).
 """
 from __future__ import annotations
 
@@ -69,7 +73,7 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
     from kinetosis_ros.models.frames import specific_force_flu_from_accel_scalar
     from kinetosis_ros.models.streaming import RingBuffer, StreamingEstimator
     from kinetosis_ros.nodes.lifecycle import EXECUTORS, run_node
-    from kinetosis_ros.nodes.parameters import declare
+    from kinetosis_ros.nodes.parameters import declare, setter
     from kinetosis_ros.nodes.qos import qos_named, reliable_qos
 
 
@@ -142,14 +146,18 @@ class KinetosisEstimator(Node):
         max_gap = declare(self, "max_gap_s", 1.0, "longest gap bridged by holding the last "
                           "sample, s; longer gaps restart the models", low=0.0, high=3600.0)
         self.batch_size = declare(self, "batch_size", 1, "samples per model call (1 = lowest "
-                                  "latency; larger amortises the per-call cost)", low=1, high=10000)
+                                  "latency; larger amortises the per-call cost)", low=1, high=10000,
+                                  apply=setter(self, "batch_size"))
         self.publish_every = declare(self, "publish_every", 1, "publish outputs for every n-th "
                                      "sample (the models always run on every sample)",
-                                     low=1, high=10000)
-        self.fmss_warn = declare(self, "fmss_warn", 5.0, "FMSS above which diagnostics warn",
-                                 low=0.0, high=20.0)
+                                     low=1, high=10000, apply=setter(self, "publish_every"))
+        self.fmss_warn = declare(self, "fmss_warn", 5.0, "FMSS above which diagnostics warn "
+                                 "(at most fmss_error)", low=0.0, high=20.0,
+                                 apply=setter(self, "fmss_warn", self._check_fmss_warn))
         self.fmss_error = declare(self, "fmss_error", 10.0, "FMSS above which diagnostics "
-                                  "report an error", low=0.0, high=20.0)
+                                  "report an error (at least fmss_warn)", low=0.0, high=20.0,
+                                  apply=setter(self, "fmss_error", self._check_fmss_error))
+        self._check_fmss_warn(self.fmss_warn)
         self.executor_kind = declare(
             self, "executor", "auto", "executor that spins the node: 'events' (rclpy's C++ "
             "events executor, least CPU per message), 'single_threaded', or 'auto' = events "
@@ -226,6 +234,14 @@ class KinetosisEstimator(Node):
         self._next_diag_ns = None
         self._samples_since_timer = 0
         self.create_timer(diag_period, self.on_diagnostics_timer)
+
+    def _check_fmss_warn(self, value):
+        if value > self.fmss_error:
+            raise InputError(f"fmss_warn {value} above fmss_error {self.fmss_error}")
+
+    def _check_fmss_error(self, value):
+        if value < self.fmss_warn:
+            raise InputError(f"fmss_error {value} below fmss_warn {self.fmss_warn}")
 
     # -- inputs -------------------------------------------------------------------------------
     def on_imu(self, msg):

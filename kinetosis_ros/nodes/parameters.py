@@ -1,15 +1,35 @@
-"""ROS parameters of the kinetosis_ros nodes: declared with descriptors (description, range)."""
+"""ROS parameters of the kinetosis_ros nodes: declared with descriptors, applied or refused.
+
+Every parameter is declared by :func:`declare` with a description and, for numbers, a range.
+A parameter that can take effect while the node runs is declared with ``apply``: a function of
+the new value that puts it into effect (raising :class:`~kinetosis_ros.errors.InputError`
+refuses it, with the message as the reason).  Every other parameter is declared read-only, so
+``ros2 param set`` on it is refused by rclpy ("parameter ... cannot be set because it is
+read-only") instead of being accepted and silently ignored.  Parameter files and ``-p`` on the
+command line set read-only parameters as usual: they apply at declaration.
+"""
 from __future__ import annotations
 
+from kinetosis_ros.errors import InputError
 
-def declare(node, name, default, description, *, low=None, high=None, step=None, read_only=False):
-    """Declare a ROS parameter with a descriptor (description, optional numeric range).
 
-    Returns the parameter value (after --params-file / -p overrides).
+def declare(node, name, default, description, *, low=None, high=None, step=None, apply=None):
+    """Declare a ROS parameter with a descriptor; returns its value (after --params-file / -p).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    name, default, description
+        Parameter name, default value (its type is the parameter's type), description.
+    low, high, step : number, optional
+        Range of a numeric parameter (rclpy refuses values outside it).
+    apply : callable(value), optional
+        Puts a new value into effect while the node runs (raise InputError to refuse it);
+        without it the parameter is read-only.
     """
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    descriptor = ParameterDescriptor(description=description, read_only=apply is None)
     if low is not None and high is not None:
         if isinstance(default, bool):
             pass
@@ -19,4 +39,50 @@ def declare(node, name, default, description, *, low=None, high=None, step=None,
         elif isinstance(default, float):
             descriptor.floating_point_range = [FloatingPointRange(
                 from_value=float(low), to_value=float(high), step=float(step or 0.0))]
-    return node.declare_parameter(name, default, descriptor).value
+    value = node.declare_parameter(name, default, descriptor).value
+    if apply is not None:
+        # Registered after the declaration: the declaration's own value is the caller's to use.
+        _live_parameters(node)[name] = apply
+    return value
+
+
+def setter(obj, attribute, check=None):
+    """An ``apply`` that stores the new value in ``obj.<attribute>``, after ``check(value)``
+    (which raises InputError to refuse it)."""
+    def apply(value):
+        if check is not None:
+            check(value)
+        setattr(obj, attribute, value)
+    return apply
+
+
+def _live_parameters(node):
+    """The node's {name: apply} table, with the one on-set callback that runs it."""
+    live = getattr(node, "_kinetosis_live_parameters", None)
+    if live is None:
+        live = {}
+        node._kinetosis_live_parameters = live
+        node.add_on_set_parameters_callback(lambda params: _apply(node, live, params))
+    return live
+
+
+def _apply(node, live, params):
+    """rclpy has checked ranges and read-only flags already; apply what is live.
+
+    All or nothing: when one value is refused, the ones of the same call applied before it are
+    put back to their current values (rclpy stores none of them)."""
+    from rcl_interfaces.msg import SetParametersResult
+
+    applied = []
+    for param in params:
+        apply = live.get(param.name)
+        if apply is None:
+            continue
+        try:
+            apply(param.value)
+        except InputError as exc:
+            for name in reversed(applied):
+                live[name](node.get_parameter(name).value)
+            return SetParametersResult(successful=False, reason=f"{param.name}: {exc}")
+        applied.append(param.name)
+    return SetParametersResult(successful=True)
