@@ -113,6 +113,17 @@ def rclpy_context(ros_env, ros_domain):
             context.try_shutdown()
 
 
+def close_node(node, context):
+    """End of an in-process node test: the node's own ``close`` (flushes what it holds), its
+    destruction, the context's shutdown; ``node`` may be None (its constructor failed)."""
+    if node is not None:
+        close = getattr(node, "close", None)
+        if close:
+            close()
+        node.destroy_node()
+    context.try_shutdown()
+
+
 def spin_until(node, predicate, timeout_s, context=None):
     """Spin ``node`` until ``predicate()`` is true; returns the last value of ``predicate()``.
 

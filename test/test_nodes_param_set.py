@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from ros_fixtures import (rclpy_context, ros2_cli, ros_domain, ros_env,  # noqa: F401
+from ros_fixtures import (close_node, rclpy_context, ros2_cli, ros_domain, ros_env,  # noqa: F401
                           ros_processes, spin_until)
 
 NODES = {
@@ -69,12 +69,7 @@ def test_every_parameter_is_read_only_or_applied(name, ros_env, ros_domain, tmp_
             result = node.set_parameters([Parameter(param, value=value)])[0]
             assert not result.successful and "read-only" in result.reason, (param, result)
     finally:
-        if node is not None:
-            close = getattr(node, "close", None)
-            if close:
-                close()
-            node.destroy_node()
-        context.try_shutdown()
+        close_node(node, context)
 
 
 def _ros2(ros2_cli, env, verb, *args):
@@ -179,3 +174,30 @@ def test_ros2_param_set_batch_size_and_publish_every_take_effect(ros2_cli, ros_p
     assert not spin_until(node, lambda: len(out) > 24, 2.0), out
     assert out[20:] == [int(stamps[k]) for k in (20, 25, 30, 35)]
     node.destroy_node()
+
+
+def test_a_refused_value_undoes_the_others_of_the_same_call(ros_env, ros_domain):
+    """set_parameters_atomically(fmss_warn 8, fmss_error 7): 8 alone is valid, 7 is below it;
+    the call is refused and fmss_warn stays 5 in the node as in its parameter."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from kinetosis_ros.nodes.kinetosis_estimator import KinetosisEstimator
+
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain, args=["test"])
+    node = None
+    try:
+        node = KinetosisEstimator(context=context)
+        result = node.set_parameters_atomically([Parameter("fmss_warn", value=8.0),
+                                                 Parameter("fmss_error", value=7.0)])
+        assert not result.successful and "below fmss_warn" in result.reason, result
+        assert (node.fmss_warn, node.fmss_error) == (5.0, 10.0)
+        assert node.get_parameter("fmss_warn").value == 5.0
+        result = node.set_parameters_atomically([Parameter("fmss_error", value=12.0),
+                                                 Parameter("fmss_warn", value=11.0)])
+        assert result.successful, result
+        assert (node.fmss_warn, node.fmss_error) == (11.0, 12.0)
+    finally:
+        close_node(node, context)

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ros_fixtures import ros_domain, ros_env  # noqa: F401
+from ros_fixtures import close_node, ros_domain, ros_env  # noqa: F401
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "kinetosis.yaml"
 
@@ -61,12 +61,7 @@ def test_params_file_values_reach_the_node(name, ros_env, ros_domain, tmp_path, 
             descriptor = node.describe_parameter(param)
             assert descriptor.description, f"{name}.{param} has no description"
     finally:
-        if node is not None:
-            close = getattr(node, "close", None)
-            if close:
-                close()
-            node.destroy_node()
-        context.try_shutdown()
+        close_node(node, context)
 
 
 def test_launch_file_is_valid_python_and_guarded():
