@@ -21,6 +21,8 @@ NODES = {
     "kinetosis_estimator": ("kinetosis_ros.nodes.kinetosis_estimator", "KinetosisEstimator", {}),
     "recorder": ("kinetosis_ros.nodes.recorder", "Recorder", {}),
     "bag_player": ("kinetosis_ros.nodes.bag_player", "BagPlayer", {"bag": "BAG"}),
+    "foxglove_view": ("kinetosis_ros.nodes.foxglove_view", "FoxgloveViewNode",
+                      {"port": 0, "compat_port": -1}),
 }
 """node -> (module, class, parameters it needs to start)."""
 
