@@ -96,11 +96,14 @@ class BagReader:
 
         Stops at the first record that cannot be decoded; :attr:`partial_reasons` says so.
         """
+        self._check_topics(topics)
+        yield from self._backend.raw_messages(list(topics))
+
+    def _check_topics(self, topics):
         missing = [t for t in topics if t not in self.topics]
         if missing:
             raise InputError(f"{self.path}: no topic(s) {', '.join(missing)} "
                              f"(bag has: {', '.join(sorted(self.topics)) or 'none'})")
-        yield from self._backend.raw_messages(list(topics))
 
     def chunks(self, topics, chunk_size):
         """Lists of up to ``chunk_size`` ``(topic, log_time_ns, raw_bytes)`` tuples."""
@@ -112,6 +115,22 @@ class BagReader:
                 chunk = []
         if chunk:
             yield chunk
+
+    def batches(self, topics, chunk_size):
+        """:class:`~kinetosis_ros.io.mcap_batch.MessageBatch` of ``chunk_size`` messages of the
+        given topics (the last one shorter), in file order: the same messages in the same
+        groups as :meth:`chunks`, without a Python object per message where the backend reads
+        whole MCAP chunks."""
+        from kinetosis_ros.io.mcap_batch import MessageBatch, rebatch
+
+        topics = list(topics)
+        self._check_topics(topics)
+        batched = getattr(self._backend, "message_batches", None)
+        if batched is not None:
+            yield from rebatch(batched(topics), chunk_size)
+            return
+        for chunk in self.chunks(topics, chunk_size):
+            yield MessageBatch.from_messages(chunk, topics)
 
     def deserialize(self, raw, msgtype):
         return self._backend.deserialize(raw, msgtype)

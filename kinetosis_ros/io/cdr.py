@@ -19,7 +19,7 @@ import numpy as np
 
 from kinetosis_ros.contract import NS_PER_S
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.io.ros_messages import ImuArrays
+from kinetosis_ros.io.ros_messages import IMU_FIELDS, ImuArrays
 
 
 def cdr_header_stamp_ns(data):
@@ -46,6 +46,33 @@ def cdr_header_frame_id(data):
     order = "little" if data[1] & 1 else "big"
     n = int.from_bytes(data[12:16], order, signed=False)
     return bytes(data[16:16 + max(n - 1, 0)]).decode("utf-8", "replace")
+
+
+def cdr_batch_frame_ids(batch):
+    """``header.frame_id`` of every message of a batch of CDR messages with a std_msgs/Header
+    first (uint32 length incl. NUL at offset 12, the bytes after it), as
+    ``(distinct frame ids, index into them per message)``: compared row-wise with numpy, a
+    string is made only per distinct frame (the batch twin of :func:`cdr_header_frame_id`)."""
+    frames, which = [], np.zeros(len(batch), np.int64)
+    for idx, rows in batch.rows():
+        lengths = np.ascontiguousarray(rows[:, 12:16]).view("<u4")[:, 0]
+        for n in np.unique(lengths).tolist():
+            at = np.flatnonzero(lengths == n)
+            text = rows[at, 16:16 + max(int(n) - 1, 0)]
+            uniq, inverse = np.unique(text, axis=0, return_inverse=True) \
+                if not np.all(text == text[:1]) else (text[:1], np.zeros(len(at), np.int64))
+            for row in uniq:
+                frames.append(bytes(row).decode("utf-8", "replace"))
+            which[idx[at]] = len(frames) - len(uniq) + np.asarray(inverse).reshape(-1)
+    merged, remap = distinct(frames)  # the same frame id from groups of different sizes
+    return merged, np.asarray(remap, np.int64)[which] if frames else which
+
+
+def distinct(values):
+    """``(distinct values in first-seen order, index into them per value)``."""
+    index = {}
+    which = [index.setdefault(v, len(index)) for v in values]
+    return list(index), np.asarray(which, np.int64)
 
 
 # One message at a time, for the live estimator's raw subscription and raw publishers: a
@@ -80,29 +107,67 @@ def imu_cdr_to_arrays(raw_messages) -> ImuArrays | None:
     if size < 16 or any(len(r) != size for r in raw_messages):
         return None
     buf = np.frombuffer(b"".join(bytes(r) for r in raw_messages), dtype=np.uint8).reshape(-1, size)
-    # Encapsulation header: 0x00 0x01 = CDR little endian; everything else -> generic path.
-    if not (np.all(buf[:, 0] == 0) and np.all(buf[:, 1] == 1)):
+    return imu_cdr_rows_to_arrays(buf)
+
+
+def imu_cdr_rows_to_arrays(rows) -> ImuArrays | None:
+    """The core of :func:`imu_cdr_to_arrays`: ``rows`` is an ``(N, size)`` uint8 matrix (any
+    strides, e.g. a view into a decompressed MCAP chunk), one serialised message per row.
+
+    Returns ``None`` unless every row is little-endian CDR with the same ``frame_id`` length
+    and exactly the Imu's 37 doubles after the header."""
+    n, size = rows.shape
+    if n == 0 or size < 16:
         return None
-    sec = buf[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)  # Time.sec int32
-    nanosec = buf[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)  # Time.nanosec uint32
-    str_len = buf[:, 12:16].copy().view("<u4")[:, 0]
+    # Encapsulation header: 0x00 0x01 = CDR little endian; everything else -> generic path.
+    if not (np.all(rows[:, 0] == 0) and np.all(rows[:, 1] == 1)):
+        return None
+    sec = np.ascontiguousarray(rows[:, 4:8]).view("<i4")[:, 0].astype(np.int64)  # Time.sec
+    nanosec = np.ascontiguousarray(rows[:, 8:12]).view("<u4")[:, 0].astype(np.int64)
+    str_len = np.ascontiguousarray(rows[:, 12:16]).view("<u4")[:, 0]
     if np.any(str_len != str_len[0]):
         return None
     # CDR aligns 8-byte primitives relative to the start of the payload (after the 4-byte
     # encapsulation header).
     first_double = _first_double_offset(int(str_len[0]))
-    n_doubles = 4 + 9 + 3 + 9 + 3 + 9
-    if first_double + 8 * n_doubles != size:
+    if first_double + _IMU_DOUBLES_BYTES != size:
         return None
-    doubles = buf[:, first_double:].copy().view("<f8")
-    orientation = doubles[:, 0:4]
-    orientation_cov0 = doubles[:, 4]
-    angular_velocity = doubles[:, 13:16]
-    linear_acceleration = doubles[:, 25:28]
+
+    def doubles(first, count):  # only the fields used are copied out of the rows
+        lo = first_double + 8 * first
+        return np.ascontiguousarray(rows[:, lo:lo + 8 * count]).view("<f8")
+
+    orientation_cov0 = doubles(4, 1)[:, 0]
     return ImuArrays(
-        sec * NS_PER_S + nanosec, orientation.copy(), angular_velocity.copy(),
-        linear_acceleration.copy(), orientation_cov0 != -1.0,
+        sec * NS_PER_S + nanosec, doubles(0, 4), doubles(13, 3), doubles(25, 3),
+        orientation_cov0 != -1.0,
     )
+
+
+def imu_cdr_batch_to_arrays(batch) -> ImuArrays | None:
+    """All Imu messages of a :class:`~kinetosis_ros.io.mcap_batch.MessageBatch` at once.
+
+    Messages of one size share one layout and are decoded together from a strided view of the
+    batch's buffer (:func:`imu_cdr_rows_to_arrays`); a batch with several sizes (``frame_id``
+    changing length) is decoded size by size and put back in order.  Returns ``None`` when any
+    group is not plain little-endian CDR: the caller then deserialises message by message."""
+    n = len(batch)
+    groups = []
+    for idx, rows in batch.rows():
+        arrays = imu_cdr_rows_to_arrays(rows)
+        if arrays is None:
+            return None
+        groups.append((idx, arrays))
+    if not groups:
+        return None
+    if len(groups) == 1:
+        return groups[0][1]
+    out = ImuArrays(np.zeros(n, np.int64), np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n, 3)),
+                    np.zeros(n, bool))
+    for idx, arrays in groups:
+        for name in IMU_FIELDS:
+            getattr(out, name)[idx] = getattr(arrays, name)
+    return out
 
 
 def imu_cdr_from_arrays(stamp_ns, frame_id, orientation_xyzw, angular_velocity_flu,

@@ -203,10 +203,10 @@ class ImuArrays:
                 np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros((0, 3)), np.zeros((0, 3)),
                 np.zeros(0, bool),
             )
-        return ImuArrays(*(np.concatenate([getattr(p, f) for p in parts]) for f in _IMU_FIELDS))
+        return ImuArrays(*(np.concatenate([getattr(p, f) for p in parts]) for f in IMU_FIELDS))
 
 
-_IMU_FIELDS = ("stamp_ns", "orientation_xyzw", "angular_velocity_flu", "specific_force_flu",
+IMU_FIELDS = ("stamp_ns", "orientation_xyzw", "angular_velocity_flu", "specific_force_flu",
                "has_orientation")
 
 

@@ -2,7 +2,7 @@
 
 Data flow (memory stays flat however long the bag is)::
 
-    bag --chunks of raw messages--> decode (numpy CDR fast path for Imu)
+    bag --batches of serialised messages--> decode (numpy views over the CDR bytes for Imu)
         --> StreamQuality.check (NaN, repeated/backward stamps, time jumps, gaps)
         --> UniformResampler (linear interpolation onto t0 + k dt, dt = median interval)
         --> HeadInputs (lead's models.frames) --> NonlinearSVC / LinearSVC .simulate(state=...)
@@ -139,12 +139,12 @@ class BagScorer:
         bag's index, 0 when it has none)."""
         by_topic = {s.spec.topic: s for s in self.streams}
         total = sum(self.bag.topics[t].count for t in self.source.topics if t in self.bag.topics)
-        for chunk in self.bag.chunks(self.source.topics, self.options.chunk_size):
+        for batch in self.bag.batches(self.source.topics, self.options.chunk_size):
             if progress is not None:
-                progress(len(chunk), total)
+                progress(len(batch), total)
             for topic, stream in by_topic.items():
-                items = [item for item in chunk if item[0] == topic]
-                if items:
+                items = batch.of_topic(topic) if len(by_topic) > 1 else batch
+                if len(items):
                     stream.pending.append(src.decode(self.bag, stream.spec, items))
             self._advance()
         if self.dt_ns is None:

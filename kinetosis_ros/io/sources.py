@@ -22,6 +22,7 @@ from kinetosis_ros import contract
 from kinetosis_ros.contract import WORLD_FRAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import cdr
+from kinetosis_ros.io.cdr import distinct
 from kinetosis_ros.io import ros_messages as rm
 from kinetosis_ros.models.validity import BAD_ORIENTATION, OK, WRONG_FRAME, classify
 
@@ -131,32 +132,33 @@ def _odometry_source(bag, odom_topic, accel_topic):
 # --------------------------------------------------------------------------------------------
 # decoding
 # --------------------------------------------------------------------------------------------
-def decode(bag, stream: StreamSpec, items) -> Decoded:
-    """Decode ``[(topic, log_ns, raw), ...]`` of one stream."""
-    log_ns = np.fromiter((i[1] for i in items), dtype=np.int64, count=len(items))
-    raws = [i[2] for i in items]
+def decode(bag, stream: StreamSpec, batch) -> Decoded:
+    """Decode the messages of one stream, a :class:`~kinetosis_ros.io.mcap_batch.MessageBatch`
+    (Imu: all at once from the CDR bytes; other types, other encodings and irregular layouts
+    through the generic deserialiser)."""
+    log_ns = batch.log_ns
     if stream.msgtype == contract.IMU:
-        arrays = cdr.imu_cdr_to_arrays(raws) if bag.is_cdr else None
+        arrays = cdr.imu_cdr_batch_to_arrays(batch) if bag.is_cdr else None
         if arrays is None:
-            msgs, log_ns = _deserialize_all(bag, raws, log_ns, contract.IMU)
+            msgs, log_ns = _deserialize_all(bag, batch.raws(), log_ns, contract.IMU)
             arrays = rm.imu_messages_to_arrays(msgs)
-            frames = [m.header.frame_id for m in msgs]
+            frames, which = distinct([m.header.frame_id for m in msgs])
         else:
-            frames = [cdr.cdr_header_frame_id(r) for r in raws]
+            frames, which = cdr.cdr_batch_frame_ids(batch)
         values = np.concatenate([arrays.orientation_xyzw, arrays.angular_velocity_flu,
                                  arrays.specific_force_flu], axis=1)
         status = classify(values[:, IMU_Q], values[:, IMU_W], values[:, IMU_S])
         if frames:
             # The stream's frame is its first message's; another one cannot be mixed in.
-            expected = bag.stream_frames.setdefault(stream.topic, frames[0])
-            wrong = np.fromiter((f != expected for f in frames), bool, len(frames))
+            expected = bag.stream_frames.setdefault(stream.topic, frames[which[0]])
+            wrong = np.array([f != expected for f in frames], bool)[which]
             status[wrong & (status == OK)] = WRONG_FRAME
         # REP-145 "no orientation" is handled by the --no-orientation policy, not here.
         no_q = ~np.asarray(arrays.has_orientation, bool)
         status[no_q & (status == BAD_ORIENTATION)] = OK
         return Decoded(arrays.stamp_ns, log_ns, values, status == OK, arrays.has_orientation,
                        status)
-    msgs, log_ns = _deserialize_all(bag, raws, log_ns, stream.msgtype)
+    msgs, log_ns = _deserialize_all(bag, batch.raws(), log_ns, stream.msgtype)
     if stream.msgtype == contract.ODOMETRY:
         rows = [rm.odometry_to_arrays(m) for m in msgs]
         t = np.array([r[0] for r in rows], dtype=np.int64)
