@@ -21,6 +21,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from kinetosis_ros.contract import NS_PER_S
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.ros_messages import default_typestore
@@ -179,18 +181,32 @@ class _McapBackend:
     def scan_topics(self):
         """One pass over the files: topics, types and counts (when there is no summary)."""
         counts = {}
-        for topic, _, _ in self._messages(None):
-            counts[topic] = counts.get(topic, 0) + 1
+        for batch in self.message_batches(None):
+            for k, n in enumerate(np.bincount(batch.topic_index, minlength=len(batch.topics))):
+                counts[batch.topics[k]] = counts.get(batch.topics[k], 0) + int(n)
         return {c.topic: TopicInfo(c.topic, scan.msgtype(c) or "?", counts.get(c.topic, 0))
                 for scan in self.scans for c in scan.channels.values()}
 
-    def _messages(self, topics):
+    def message_batches(self, topics):
+        """:class:`~kinetosis_ros.io.mcap_batch.MessageBatch` es of ``topics`` (all when None)
+        in file order, one per MCAP chunk; ``batch.topics`` are topic names (``topics`` in
+        their order when given)."""
         self.damage, self.notes = [], []
+        names = None if topics is None else tuple(topics)
+        wanted = None if topics is None else set(topics)
         read = {}
         for scan in self.scans:
-            for channel, t_ns, data in scan.messages(topics):
-                read[channel.topic] = read.get(channel.topic, 0) + 1
-                yield channel.topic, int(t_ns), data
+            for batch in scan.batches(wanted):
+                channel_topics = [c.topic for c in batch.topics]
+                if names is None:
+                    batch.topics = tuple(channel_topics)
+                else:
+                    lookup = np.array([names.index(t) for t in channel_topics], np.int16)
+                    batch.topic_index, batch.topics = lookup[batch.topic_index], names
+                counts = np.bincount(batch.topic_index, minlength=len(batch.topics))
+                for k, n in enumerate(counts.tolist()):
+                    read[batch.topics[k]] = read.get(batch.topics[k], 0) + n
+                yield batch
             self.labels.extend(_labels_in_mcap_metadata(scan.report.metadata))
             if scan.report.unterminated and not scan.report.damaged:
                 self.notes.append(f"MCAP file without summary: {scan.report.describe()}")
@@ -198,6 +214,12 @@ class _McapBackend:
                 self.damage.append(f"MCAP file is truncated or damaged: {scan.report.describe()}")
                 return  # later files of a split bag would leave a hole: stop here
         self._cross_check(topics, read)
+
+    def _messages(self, topics):
+        for batch in self.message_batches(topics):
+            for i, t_ns, data in zip(batch.topic_index.tolist(), batch.log_ns.tolist(),
+                                     batch.raws()):
+                yield batch.topics[i], t_ns, data
 
     def _cross_check(self, topics, read):
         if not self.summary_counts:

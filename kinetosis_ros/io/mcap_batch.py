@@ -224,19 +224,21 @@ def rebatch(batches, size):
         yield MessageBatch.concatenate(pending)
 
 
-def chunk_messages(records, table: RecordTable, channel_topics, topics):
-    """The wanted messages of one chunk as a :class:`MessageBatch`.
+def chunk_messages(records, table: RecordTable, channel_topics, topics, part=slice(None)):
+    """The wanted messages among the records ``part`` of one chunk, as a :class:`MessageBatch`.
 
     ``records`` is the decompressed chunk (uint8 array), ``table`` its :func:`record_table`,
     ``channel_topics`` maps channel id -> index into ``topics`` (channels not wanted absent)."""
-    is_message = table.ops == OP_MESSAGE
-    channels = table.channels[is_message]
-    lookup = np.full(max(int(channels.max(initial=0)), max(channel_topics, default=0)) + 1, -1,
-                     np.int16)
+    ops = table.ops[part]
+    is_message = ops == OP_MESSAGE
+    channels = table.channels[part][is_message]
+    size = max(int(channels.max(initial=0)), max(channel_topics, default=0)) + 1
+    lookup = np.full(size, -1, np.int16)
     for channel, topic in channel_topics.items():
         lookup[channel] = topic
     topic_index = lookup[channels]
     keep = topic_index >= 0
-    starts = table.starts[is_message][keep] + MESSAGE_HEAD_BYTES
-    return MessageBatch(tuple(topics), topic_index[keep], table.log_times_ns[is_message][keep],
-                        records, starts, table.lengths[is_message][keep] - MESSAGE_HEAD_BYTES)
+    starts = table.starts[part][is_message][keep] + MESSAGE_HEAD_BYTES
+    return MessageBatch(tuple(topics), topic_index[keep],
+                        table.log_times_ns[part][is_message][keep], records, starts,
+                        table.lengths[part][is_message][keep] - MESSAGE_HEAD_BYTES)

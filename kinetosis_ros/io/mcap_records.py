@@ -22,6 +22,8 @@ import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from kinetosis_ros.errors import InputError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -36,6 +38,33 @@ _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")
+
+
+class _LooseMessages:
+    """Message records outside chunks (an unchunked file), gathered into batches of up to
+    ``LIMIT`` so that they take the same batch path as chunked ones."""
+
+    LIMIT = 4096
+
+    def __init__(self, scan, topics):
+        self.scan, self.topics = scan, topics
+        self.parts, self.offset = [], 0
+
+    @property
+    def full(self):
+        return len(self.parts) >= self.LIMIT
+
+    def add(self, content, pos):
+        if not self.parts:
+            self.offset = pos
+        # The record again, header included, so the chunk path reads it unchanged.
+        self.parts.append(bytes([OP_MESSAGE]) + _U64.pack(len(content)) + bytes(content))
+
+    def flush(self):
+        if not self.parts:
+            return
+        inner, self.parts = b"".join(self.parts), []
+        yield from self.scan._chunk(inner, self.topics, self.offset)
 
 
 class Damage(Exception):
@@ -237,7 +266,19 @@ class Scan:
 
     def messages(self, topics=None):
         """Yield ``(Channel, log_time_ns, data bytes)`` in file order (only ``topics`` when
-        given); see the class doc."""
+        given); see the class doc.  One message at a time, from :meth:`batches`."""
+        for batch in self.batches(topics):
+            channels = batch.topics
+            for i, t_ns, data in zip(batch.topic_index.tolist(), batch.log_ns.tolist(),
+                                     batch.raws()):
+                yield channels[i], t_ns, data
+
+    def batches(self, topics=None):
+        """Yield the messages in file order as :class:`~kinetosis_ros.io.mcap_batch.
+        MessageBatch` es, one per chunk: ``batch.topics`` holds the :class:`Channel` s that
+        ``batch.topic_index`` points into.  The records of a chunk are walked by one compiled
+        pass (:func:`~kinetosis_ros.io.mcap_batch.record_table`); damage ends the scan after
+        the whole records before it, as record by record."""
         report = self.report
         report.messages, report.error, report.complete = 0, None, False
         report.unterminated = False
@@ -260,47 +301,82 @@ class Scan:
         pos = len(MAGIC)
         report.good_bytes = pos
         end = len(view)
+        loose = _LooseMessages(self, topics)  # messages outside chunks (unchunked files)
         try:
             while pos < end:
                 op, content, next_pos = _next_record(view, pos, end)
-                if op == OP_CHUNK:
-                    inner = _chunk_records(content, pos)
-                    yield from self._records(memoryview(inner), 0, len(inner), topics, pos)
-                elif op in (OP_DATA_END, OP_FOOTER):
-                    report.good_bytes = next_pos
-                    report.complete = True
-                    return
+                if op == OP_MESSAGE:
+                    loose.add(content, pos)
                 else:
-                    yield from self._one(op, content, topics, pos)
+                    yield from loose.flush()
+                    if op == OP_CHUNK:
+                        yield from self._chunk(_chunk_records(content, pos), topics, pos)
+                    elif op in (OP_DATA_END, OP_FOOTER):
+                        report.good_bytes = next_pos
+                        report.complete = True
+                        return
+                    else:
+                        self._one(op, content, pos)
                 pos = next_pos
+                if loose.full:
+                    yield from loose.flush()
                 report.good_bytes = pos
+            yield from loose.flush()
             # Ends on a record boundary without DataEnd/Footer: a killed recorder (or a writer
             # still at work).  Every record in the file was read; none was cut.
             report.unterminated = True
         except Damage as exc:
             report.error = str(exc)
-
-    def _records(self, view, pos, end, topics, chunk_offset):
-        while pos < end:
             try:
-                op, content, pos = _next_record(view, pos, end)
-            except Damage as exc:
-                raise Damage(f"inside the chunk at byte {chunk_offset}: {exc}") from None
-            if op == OP_CHUNK:
-                raise Damage(f"chunk at byte {chunk_offset} contains a chunk record")
-            yield from self._one(op, content, topics, chunk_offset)
+                yield from loose.flush()  # the whole messages before the damage
+            except Damage:
+                report.good_bytes = loose.offset
 
-    def _one(self, op, content, topics, offset):
-        if op == OP_MESSAGE:
-            c = _Cursor(content)
-            channel_id, _, log_time, _ = c.unpack(_MESSAGE_HEAD, "message header")
-            channel = self.channels.get(channel_id)
-            if channel is None:
-                raise Damage(f"message near byte {offset} on unknown channel id {channel_id}")
-            if topics is None or channel.topic in topics:
-                self.report.messages += 1
-                yield channel, log_time, bytes(content[c.pos:])
-        elif op == OP_SCHEMA:
+    def _chunk(self, inner, topics, chunk_offset):
+        """The messages of one decompressed chunk, batch by batch between its other records
+        (a channel defined inside the chunk applies to the messages after it)."""
+        from kinetosis_ros.io.mcap_batch import record_table
+
+        records = np.frombuffer(inner, dtype=np.uint8)
+        table = record_table(records)
+        others = np.flatnonzero(table.ops != OP_MESSAGE).tolist()
+        lo = 0
+        for i in [*others, len(table.ops)]:
+            if i > lo:
+                yield from self._message_rows(records, table, lo, i, topics, chunk_offset)
+            if i < len(table.ops):
+                op = int(table.ops[i])
+                if op == OP_CHUNK:
+                    raise Damage(f"chunk at byte {chunk_offset} contains a chunk record")
+                start = int(table.starts[i])
+                self._one(op, inner[start:start + int(table.lengths[i])], chunk_offset)
+            lo = i + 1
+        if table.error is not None:
+            raise Damage(f"inside the chunk at byte {chunk_offset}: record at byte {table.stop} "
+                         f"of the chunk: {table.error}")
+
+    def _message_rows(self, records, table, lo, hi, topics, offset):
+        """Messages ``lo:hi`` of a record table (all Message records) as one batch."""
+        from kinetosis_ros.io.mcap_batch import chunk_messages
+
+        ids = table.channels[lo:hi]
+        known = np.isin(ids, np.fromiter(self.channels, np.int64, len(self.channels)))
+        bad = np.flatnonzero(~known)
+        cut = int(bad[0]) if bad.size else hi - lo
+        wanted = [c for c in self.channels.values() if topics is None or c.topic in topics]
+        if cut and wanted:
+            part = slice(lo, lo + cut)
+            batch = chunk_messages(records, table, {c.id: k for k, c in enumerate(wanted)},
+                                   wanted, part)
+            if len(batch):
+                self.report.messages += len(batch)
+                yield batch
+        if bad.size:
+            raise Damage(f"message near byte {offset} on unknown channel id {int(ids[cut])}")
+
+    def _one(self, op, content, offset):
+        """A record other than a message: schemas and channels are kept, the rest checked."""
+        if op == OP_SCHEMA:
             c = _Cursor(content)
             sid = c.u16("schema id")
             name, encoding = c.string("schema name"), c.string("schema encoding")
