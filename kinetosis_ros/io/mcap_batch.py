@@ -25,6 +25,9 @@ from kinetosis_ros.models.jit import njit, numba_wanted
 OP_MESSAGE = 0x05
 RECORD_HEAD_BYTES = 9      # opcode u8 + length u64
 MESSAGE_HEAD_BYTES = 22    # channel_id u16, sequence u32, log_time u64, publish_time u64
+MAX_RUNS = 64
+"""Evenly spaced runs of messages stacked from strided views (a batch spans a few chunks);
+beyond that the rows are gathered message by message."""
 
 WALK_OK, WALK_CUT_HEADER, WALK_OVERRUN, WALK_SHORT_MESSAGE = 0, 1, 2, 3
 WALK_ERRORS = {
@@ -166,24 +169,29 @@ class MessageBatch:
 
     def rows(self):
         """Yield ``(indices, rows)`` per distinct message size: ``rows`` is an ``(n, size)``
-        uint8 view (a strided view without copying when the messages are evenly spaced, as in
-        a chunk of one stream, else a gathered copy)."""
+        uint8 matrix, one message per row: a strided view without copying when the messages
+        are evenly spaced (a chunk of one stream), else the evenly spaced runs stacked."""
         sizes = self.sizes
         if sizes.size == 0:
             return
         distinct = (sizes[:1] if np.all(sizes == sizes[0]) else np.unique(sizes)).tolist()
         for size in distinct:
             idx = np.flatnonzero(sizes == size) if len(distinct) > 1 else np.arange(sizes.size)
-            starts = self.starts[idx]
-            step = np.diff(starts)
-            if starts.size == 1 or (step[0] >= size and np.all(step == step[0])):
-                stride = int(step[0]) if starts.size > 1 else size
-                rows = np.lib.stride_tricks.as_strided(
-                    self.buffer[int(starts[0]):], shape=(starts.size, size),
-                    strides=(stride, 1), writeable=False)
-            else:
-                rows = self.buffer[starts[:, None] + np.arange(size)]
-            yield idx, rows
+            yield idx, self._rows_at(self.starts[idx], int(size))
+
+    def _rows_at(self, starts, size):
+        step = np.diff(starts)
+        stride = int(step[0]) if step.size else size
+        # Runs of evenly spaced messages: split after every step that differs from the first.
+        cuts = np.flatnonzero(step != stride) + 1 if step.size else step
+        if stride < size or cuts.size > MAX_RUNS:
+            return self.buffer[starts[:, None] + np.arange(size)]  # gathered row by row
+        bounds = [0, *cuts.tolist(), starts.size]
+        runs = [np.lib.stride_tricks.as_strided(
+                    self.buffer[int(starts[lo]):], shape=(hi - lo, size),
+                    strides=(stride if hi - lo > 1 else size, 1), writeable=False)
+                for lo, hi in zip(bounds[:-1], bounds[1:])]
+        return runs[0] if len(runs) == 1 else np.concatenate(runs)
 
     @staticmethod
     def concatenate(batches):
