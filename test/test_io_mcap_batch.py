@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kinetosis_ros.io import cdr
 from kinetosis_ros.io import ros_messages as rm
 from kinetosis_ros.io.bags import open_bag
 from kinetosis_ros.io.mcap_batch import MessageBatch, rebatch, record_table
@@ -145,7 +146,7 @@ def _imu_rows(n, frame_ids, seed=0):
     has_q = rng.random(n) > 0.2
     raws = []
     for i in range(n):
-        raws += rm.imu_cdr_from_arrays(stamps[i:i + 1], frame_ids[i % len(frame_ids)], q[i:i + 1],
+        raws += cdr.imu_cdr_from_arrays(stamps[i:i + 1], frame_ids[i % len(frame_ids)], q[i:i + 1],
                                        w[i:i + 1], s[i:i + 1], has_q[i:i + 1])
     return raws
 
@@ -155,14 +156,14 @@ def test_batch_imu_decode_equals_the_generic_deserialiser_sample_by_sample(frame
     raws = _imu_rows(257, frame_ids)
     items = [("/imu", 1000 + i, r) for i, r in enumerate(raws)]
     batch = MessageBatch.from_messages(items, ["/imu"])
-    fast = rm.imu_cdr_batch_to_arrays(batch)
+    fast = cdr.imu_cdr_batch_to_arrays(batch)
     store = rm.default_typestore()
     slow = rm.imu_messages_to_arrays(store.deserialize_cdr(r, rm.IMU) for r in raws)
     for name in ("stamp_ns", "orientation_xyzw", "angular_velocity_flu", "specific_force_flu",
                  "has_orientation"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), err_msg=name)
     # Every other message: starts no longer evenly spaced (the gathered, not strided, rows).
-    sub = rm.imu_cdr_batch_to_arrays(batch.select(np.arange(0, 257, 3)))
+    sub = cdr.imu_cdr_batch_to_arrays(batch.select(np.arange(0, 257, 3)))
     np.testing.assert_array_equal(sub.specific_force_flu, slow.specific_force_flu[::3])
 
 
@@ -172,7 +173,7 @@ def test_batch_imu_decode_refuses_what_it_cannot_read():
     short = raws[:5] + [raws[5][:-8]] + raws[6:]
     for bad in (big_endian, short):
         batch = MessageBatch.from_messages([("/imu", i, r) for i, r in enumerate(bad)], ["/imu"])
-        assert rm.imu_cdr_batch_to_arrays(batch) is None  # the caller deserialises instead
+        assert cdr.imu_cdr_batch_to_arrays(batch) is None  # the caller deserialises instead
 
 
 def test_rebatch_gives_the_groups_of_the_message_by_message_chunks(imu_bag):
@@ -202,3 +203,13 @@ def test_score_of_mcap_batches_equals_score_of_sqlite_read_message_by_message(tm
     for key in ("samples", "grid_samples", "fmss_final", "fmss_max", "conflict_final",
                 "conflict_rms", "conflict_max_norm", "msdv_z", "vi_pct"):
         assert fast[key] == slow[key], key
+
+
+def test_frame_ids_of_a_batch_equal_the_deserialised_headers():
+    raws = _imu_rows(50, ["imu", "base_link", "imx", "a_longer_frame_id"])
+    batch = MessageBatch.from_messages([("/imu", i, r) for i, r in enumerate(raws)], ["/imu"])
+    frames, which = cdr.cdr_batch_frame_ids(batch)
+    store = rm.default_typestore()
+    assert [frames[k] for k in which] == [store.deserialize_cdr(r, rm.IMU).header.frame_id
+                                          for r in raws]
+    assert len(frames) == 4
