@@ -40,6 +40,28 @@ _MESSAGE_HEAD = struct.Struct("<HIQQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")
 
 
+class _PageRelease:
+    """Gives the pages of the mapped file that the scan has left behind back to the OS.
+
+    Mapped pages once read stay in the process's resident set until unmapped, so a 10-hour
+    bag (1.3 GB) would show as 1.3 GB of RSS though nothing of it is used again; every
+    ``STEP`` bytes the pages before the scan position are dropped from the mapping (they stay
+    in the page cache; the mapping is read-only, nothing is lost)."""
+
+    STEP = 8 * 2**20
+
+    def __init__(self, mapped):
+        self.mapped, self.done = mapped, 0
+        self.usable = hasattr(mapped, "madvise") and hasattr(mmap, "MADV_DONTNEED")
+
+    def upto(self, pos):
+        end = (pos // mmap.PAGESIZE) * mmap.PAGESIZE
+        if not self.usable or end - self.done < self.STEP:
+            return
+        self.mapped.madvise(mmap.MADV_DONTNEED, self.done, end - self.done)
+        self.done = end
+
+
 class _LooseMessages:
     """Message records outside chunks (an unchunked file), gathered into batches of up to
     ``LIMIT`` so that they take the same batch path as chunked ones."""
@@ -289,14 +311,14 @@ class Scan:
         except (OSError, ValueError) as exc:
             raise InputError(f"{self.path}: cannot read: {exc}") from None
         try:
-            yield from self._scan(memoryview(mapped), topics)
+            yield from self._scan(memoryview(mapped), topics, _PageRelease(mapped))
         finally:
             try:
                 mapped.close()
             except BufferError:  # a caller still holds a view: the GC closes it later
                 pass
 
-    def _scan(self, view, topics):
+    def _scan(self, view, topics, release=None):
         report = self.report
         pos = len(MAGIC)
         report.good_bytes = pos
@@ -321,6 +343,8 @@ class Scan:
                 if loose.full:
                     yield from loose.flush()
                 report.good_bytes = pos
+                if release is not None and not loose.parts:
+                    release.upto(pos)
             yield from loose.flush()
             # Ends on a record boundary without DataEnd/Footer: a killed recorder (or a writer
             # still at work).  Every record in the file was read; none was cut.
