@@ -12,11 +12,13 @@ from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.cabin import load_cabin
 from kinetosis_ros.models import frames
 from kinetosis_ros.models.cabin import Cabin, CabinStream, GyroDerivative, Seat, seat_inputs
+from kinetosis_ros.models.svc_in1 import IN1SVC
 from kinetosis_ros.models.svc_linear import LinearSVC
 from kinetosis_ros.models.svc_nonlinear import NonlinearSVC
 from motion import sine_motion
 
-MODELS = (NonlinearSVC, LinearSVC)
+MODELS = (NonlinearSVC, LinearSVC, IN1SVC)
+"""The models the seats run through (``result.score``: FMSS, or IN1's MSI %)."""
 
 
 def _rel(a, b):
@@ -35,9 +37,9 @@ def test_seat_at_reference_is_the_single_point_result_exactly(model_class):
     seats = seat_inputs(ref, omega_dot, [[0.0, 0.0, 0.0], [1.0, 0.5, 0.2]])
     single = model_class().simulate(ref, 0.01)
     batch = model_class().simulate(seats, 0.01)
-    assert np.array_equal(batch.fmss[0], single.fmss)
+    assert np.array_equal(batch.score[0], single.score)
     assert np.array_equal(batch.conflict_head[0], single.conflict_head)
-    assert not np.allclose(batch.fmss[1], single.fmss, rtol=1e-3)  # the other seat differs
+    assert not np.allclose(batch.score[1], single.score, rtol=1e-3)  # the other seat differs
 
 
 # ---- pure roll about the CG, seat 1 m to the side: its own trajectory ----------------------------
@@ -78,10 +80,10 @@ def test_roll_about_cg_seat_one_metre_to_the_side_equals_its_own_trajectory(mode
     omega_dot = np.stack([ddphi, 0 * t, 0 * t], -1)
     seat = model_class().simulate(seat_inputs(ref, omega_dot, [[0.0, 1.0, 0.0]]), dt)
     assert _rel(seat.conflict_head[0], own.conflict_head) < 1e-6
-    assert _rel(seat.fmss[0], own.fmss) < 1e-6
+    assert _rel(seat.score[0], own.score) < 1e-6
     # the lever arm matters: the seat is not the CG
     cg = model_class().simulate(ref, dt)
-    assert _rel(cg.fmss, own.fmss) > 1e-3
+    assert _rel(cg.score, own.score) > 1e-3
 
 
 # ---- mirror-image seats -------------------------------------------------------------------------
@@ -96,10 +98,10 @@ def test_mirror_image_seats_agree_under_symmetric_motion(model_class):
     omega_dot = frames.head_from_body(xdot[:, 3:6])
     res = model_class().simulate(seat_inputs(ref, omega_dot, [[1.0, 0.6, 0.15], [1.0, -0.6, 0.15]]),
                                  0.02)
-    np.testing.assert_allclose(res.fmss[0], res.fmss[1], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(res.score[0], res.score[1], rtol=1e-12, atol=1e-15)
     mirrored = res.conflict_head[1] * np.array([1.0, -1.0, 1.0])
     np.testing.assert_allclose(res.conflict_head[0], mirrored, rtol=1e-9, atol=1e-14)
-    assert res.fmss[0, -1] > 0
+    assert res.score[0, -1] > 0
 
 
 # ---- an IMU off the CG, corrected to the CG -------------------------------------------------------
@@ -195,8 +197,8 @@ def test_gyro_derivative_changes_seat_fmss_by_less_than_one_percent_on_clean_dat
     exact = frames.head_from_body(xdot[:, 3:6])
     filtered = GyroDerivative(0.01)(ref.omega_head)
     r = [[2.1, -0.45, 0.15], [-0.45, 0.6, 0.15]]
-    a = model_class().simulate(seat_inputs(ref, exact, r), 0.01).fmss[:, -1]
-    b = model_class().simulate(seat_inputs(ref, filtered, r), 0.01).fmss[:, -1]
+    a = model_class().simulate(seat_inputs(ref, exact, r), 0.01).score[:, -1]
+    b = model_class().simulate(seat_inputs(ref, filtered, r), 0.01).score[:, -1]
     assert np.all(np.abs(b / a - 1) < 0.01)
 
 

@@ -63,6 +63,42 @@ def test_seat_at_the_imu_is_exactly_the_single_point_result(tmp_path, capsys, ba
     assert doc["worst_seat"] in ("front", "at_imu") and doc["cabin"]["reference_m"] == IMU_AT
 
 
+def test_model_all_gives_every_seat_in1s_msi_and_the_seat_at_the_imu_is_exact(tmp_path, capsys,
+                                                                               bags):
+    cabin = _cabin_file(tmp_path, IMU_AT, [("front", [2.0, 0.5, 0.1]), ("at_imu", IMU_AT),
+                                           ("rear", [-1.0, -0.6, 0.2])])
+    code, single, _ = _json(capsys, bags / "offset", "--model", "all")
+    code_c, doc, _ = _json(capsys, bags / "offset", "--cabin", cabin, "--model", "all")
+    assert code == code_c == 0
+    seats = {s["name"]: s for s in doc["seats"]}
+    at_imu = seats["at_imu"]
+    assert at_imu["msi_final_pct"] == single["msi_final_pct"]     # IN1, the same numbers exactly
+    assert at_imu["msi_max_pct"] == single["msi_max_pct"]
+    assert at_imu["fmss_final"] == single["fmss_final"]           # nonlinear and linear
+    for seat in doc["seats"]:
+        assert set(seat["fmss_final"]) == {"nonlinear", "linear"} and set(seat["msi_final_pct"]) == {"in1"}
+        assert 0 < seat["msi_final_pct"]["in1"] <= seat["msi_max_pct"]["in1"] <= 85
+    # the seats differ under pitch: the lever arm reaches IN1 too
+    assert seats["front"]["msi_final_pct"]["in1"] != at_imu["msi_final_pct"]["in1"]
+    # the paper's nonlinear FMSS ranks the seats, and the JSON says so
+    assert doc["worst_seat_model"] == "nonlinear" and doc["worst_seat_by"] == "fmss_final.nonlinear"
+    assert doc["worst_seat"] == max(doc["seats"], key=lambda s: s["fmss_final"]["nonlinear"])["name"]
+
+
+def test_model_in1_alone_scores_the_seats_by_msi(tmp_path, capsys, bags):
+    cabin = _cabin_file(tmp_path, IMU_AT, [("front", [2.0, 0.5, 0.1]), ("at_imu", IMU_AT)])
+    _, single, _ = _json(capsys, bags / "offset", "--model", "in1")
+    code, doc, _ = _json(capsys, bags / "offset", "--cabin", cabin, "--model", "in1")
+    assert code == 0 and doc["models"] == ["in1"]
+    assert {s["name"]: s for s in doc["seats"]}["at_imu"]["msi_final_pct"] == single["msi_final_pct"]
+    assert all(s["fmss_final"] == {} for s in doc["seats"])
+    assert doc["worst_seat_model"] == "in1" and doc["worst_seat_by"] == "msi_final_pct.in1"
+    assert doc["worst_seat"] == max(doc["seats"], key=lambda s: s["msi_final_pct"]["in1"])["name"]
+    code = main(["score", str(bags / "offset"), "--cabin", str(cabin), "--model", "in1"])
+    out, _ = capsys.readouterr()
+    assert code == 0 and "MSI % in1" in out and "worst: " in out and "(by in1)" in out
+
+
 def test_imu_off_the_cg_scored_at_the_cg_matches_the_cg_bag(tmp_path, capsys, bags):
     cabin = _cabin_file(tmp_path, IMU_AT, [("cg", [0.0, 0.0, 0.0])])
     _, cg, _ = _json(capsys, bags / "cg")

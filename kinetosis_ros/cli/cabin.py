@@ -12,18 +12,27 @@ def seat_table(summary):
     models = list(summary["models"])
     ref = summary["cabin"]["reference_m"]
     table = Table(title=escape(f"seats (base_link m; data moved from [{ref[0]:g}, {ref[1]:g}, "
-                               f"{ref[2]:g}]); worst: {summary['worst_seat']}"),
+                               f"{ref[2]:g}]); worst: {summary['worst_seat']} (by "
+                               f"{summary['worst_seat_model']})"),
                   title_justify="left")
-    for col in ["seat", "x", "y", "z", *[f"FMSS {m}" for m in models],
+    scores = [_seat_score_keys(summary["seats"][0], m) for m in models]
+    for col in ["seat", "x", "y", "z", *[f"{label} {m}" for m, (_, _, label) in zip(models, scores)],
                 *[f"max {m}" for m in models], "MSDV_z", "VI %"]:
         table.add_column(col, justify="left" if col == "seat" else "right")
     for seat in summary["seats"]:
         name = seat["name"] + (" *" if seat["name"] == summary["worst_seat"] else "")
         table.add_row(escape(name), *[f"{v:+.2f}" for v in seat["position_m"]],
-                      *[f"{seat['fmss_final'][m]:.4g}" for m in models],
-                      *[f"{seat['fmss_max'][m]:.4g}" for m in models],
+                      *[f"{seat[final][m]:.4g}" for m, (final, _, _) in zip(models, scores)],
+                      *[f"{seat[peak][m]:.4g}" for m, (_, peak, _) in zip(models, scores)],
                       f"{seat['msdv_z']:.4g}", f"{seat['vi_pct']:.3g}")
     return table
+
+
+def _seat_score_keys(seat, model):
+    """(final key, max key, column label) of a model's score in a seat: FMSS, or IN1's MSI %."""
+    if model in seat.get("msi_final_pct", {}):
+        return "msi_final_pct", "msi_max_pct", "MSI %"
+    return "fmss_final", "fmss_max", "FMSS"
 
 
 def study_seats_document(cabin, run):

@@ -200,7 +200,7 @@ def print_summary(s):
     if "seats" in s:
         from kinetosis_ros.cli.cabin import seat_table
 
-        console.print(seat_table(s))
+        Console(file=sys.stdout, soft_wrap=True, width=170).print(seat_table(s))  # 3 models
 
 
 def _score_of(summary, model):

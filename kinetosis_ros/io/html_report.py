@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetosis_ros.contract import IN1_MODEL
+
 GROUP_LABELS = {
     "fmss": ("FMSS", "FMSS (0-20)"),
     "conflict": ("Conflict dv, head frame E", "dv (m/s^2)"),
@@ -35,8 +37,11 @@ GROUP_LABELS = {
 
 
 def group_labels(group):
-    """(title, y label) of a series group; ``seats_<model>`` is the FMSS of every seat."""
+    """(title, y label) of a series group; ``seats_<model>`` is the score of every seat (FMSS,
+    or MSI % for IN1)."""
     if group.startswith("seats_"):
+        if group[6:] == IN1_MODEL:
+            return f"MSI per seat ({IN1_MODEL} model)", "MSI (%)"
         return f"FMSS per seat ({group[6:]} model)", "FMSS (0-20)"
     return GROUP_LABELS.get(group, (group, group))
 

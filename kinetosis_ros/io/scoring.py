@@ -314,14 +314,11 @@ class BagScorer:
         if self.cabin is None:
             cabin = self.options.cabin
             reference = cabin.imu_position_m if self.source.kind == "imu" else (0.0, 0.0, 0.0)
-            paper_models = tuple(m for m in self.options.models if m != IN1_MODEL)
-            if not paper_models:
-                raise InputError("--cabin scores the seats with the paper's models; run them too "
-                                 "(--model all)")
-            self.cabin = CabinStream(cabin, reference, dt, _make_models(paper_models))
+            # every model the single point runs, the seats as one batch each (IN1 too)
+            self.cabin = CabinStream(cabin, reference, dt, _make_models(tuple(self.models)))
         for name, res in self.cabin.update(inputs).items():
-            for seat, fmss in zip(self.options.cabin.seats, res.fmss):
-                self._envelope(f"seats_{name}/{seat.name}", t_s, fmss)
+            for seat, score in zip(self.options.cabin.seats, res.score):
+                self._envelope(f"seats_{name}/{seat.name}", t_s, score)
 
     def _count_guard(self, name, guard, t_ns):
         counts = self.guard[name]
@@ -405,10 +402,11 @@ class BagScorer:
 
     def _scores_summary(self):
         """FMSS of the paper's models under ``fmss_*``, IN1's MSI (%) under ``msi_*_pct``."""
+        from kinetosis_ros.models.pipeline import score_keys
+
         out = {"fmss_final": {}, "fmss_max": {}}
-        for name in self.models:
-            final, peak = ("msi_final_pct", "msi_max_pct") if name == IN1_MODEL else \
-                ("fmss_final", "fmss_max")
+        for name, model in self.models.items():
+            final, peak = score_keys(model)
             out.setdefault(final, {})[name] = float(self.fmss_final[name])
             out.setdefault(peak, {})[name] = float(self.fmss_max[name])
         return out

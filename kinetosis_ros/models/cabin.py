@@ -16,8 +16,8 @@ The reference is the centre of gravity for plant states (their ``u v w`` are CG 
 IMU data, where ``omega_dot`` has to be estimated from the gyro: :class:`GyroDerivative`.
 
 Seats run as one batch axis, placed just before the time axis: inputs (..., T, 3) become seat
-inputs (..., P, T, 3), which the batched models (:mod:`svc_nonlinear`, :mod:`svc_linear`) run
-in one call.
+inputs (..., P, T, 3), which the batched models (:mod:`svc_nonlinear`, :mod:`svc_linear`,
+:mod:`svc_in1`) run in one call.
 """
 from __future__ import annotations
 
@@ -302,8 +302,9 @@ class CabinStream:
         self.derivative = GyroDerivative(self.dt_s)
         self.msdv = MsdvAccumulator(self.dt_s)
         P = len(cabin.seats)
-        self.fmss_final = {n: np.full(P, np.nan) for n in self.models}
-        self.fmss_max = {n: np.full(P, -np.inf) for n in self.models}
+        # each model's own score (``result.score``): FMSS for the paper's models, MSI % for IN1
+        self.score_final = {n: np.full(P, np.nan) for n in self.models}
+        self.score_max = {n: np.full(P, -np.inf) for n in self.models}
         self.conflict_sq = {n: np.zeros(P) for n in self.models}
         self.samples = 0
 
@@ -317,39 +318,48 @@ class CabinStream:
         for name, model in self.models.items():
             res = model.simulate(seats, self.dt_s, state=self.state[name])
             self.state[name] = res.state
-            self.fmss_final[name] = res.fmss[..., -1].copy()
-            self.fmss_max[name] = np.maximum(self.fmss_max[name], np.max(res.fmss, axis=-1))
+            self.score_final[name] = res.score[..., -1].copy()
+            self.score_max[name] = np.maximum(self.score_max[name], np.max(res.score, axis=-1))
             self.conflict_sq[name] += np.sum(np.sum(res.conflict_head ** 2, axis=-1), axis=-1)
             results[name] = res
         self.samples += inputs.n_samples
         return results
 
     def worst_model(self):
-        """The model that ranks the seats: the paper's nonlinear model when it runs."""
-        return "nonlinear" if "nonlinear" in self.models else next(iter(self.models))
+        """The model that ranks the seats: the paper's nonlinear model when it runs, else the
+        first of the paper's models that runs, else the first model (IN1 alone ranks by MSI)."""
+        paper = [n for n, m in self.models.items() if m.score_name == "fmss"]
+        return "nonlinear" if "nonlinear" in self.models else (paper or list(self.models))[0]
 
     def summary(self):
-        """``{"seats": [...], "worst_seat": name}`` (the JSON of ``kinetosis score --cabin``)."""
+        """``{"seats": [...], "worst_seat": name, ...}`` (the JSON of ``kinetosis score --cabin``).
+
+        Per seat, the scores are named as in the single-point result:
+        ``fmss_final``/``fmss_max`` of the paper's models, ``msi_final_pct``/``msi_max_pct`` of
+        IN1 (:func:`~kinetosis_ros.models.pipeline.score_keys`).  ``worst_seat_model`` ranks the seats; ``worst_seat_by`` is the seat key ranked.
+        """
         from kinetosis_ros.models.iso2631 import vomiting_incidence_pct
+        from kinetosis_ros.models.pipeline import score_keys
 
         msdv = np.atleast_1d(self.msdv.result().msdv_z)
         n = max(self.samples, 1)
         seats = []
         for i, seat in enumerate(self.cabin.seats):
-            seats.append({
-                "name": seat.name,
-                "position_m": list(seat.position_m),
-                "offset_m": self.r_rel_m[i].tolist(),
-                "fmss_final": {m: float(v[i]) for m, v in self.fmss_final.items()},
-                "fmss_max": {m: float(v[i]) for m, v in self.fmss_max.items()},
-                "conflict_rms_norm": {m: float(np.sqrt(v[i] / n))
-                                      for m, v in self.conflict_sq.items()},
-                "msdv_z": float(msdv[i]),
-                "vi_pct": vomiting_incidence_pct(float(msdv[i])),
-            })
+            entry = {"name": seat.name, "position_m": list(seat.position_m),
+                     "offset_m": self.r_rel_m[i].tolist(), "fmss_final": {}, "fmss_max": {}}
+            for m, model in self.models.items():
+                final, peak = score_keys(model)
+                entry.setdefault(final, {})[m] = float(self.score_final[m][i])
+                entry.setdefault(peak, {})[m] = float(self.score_max[m][i])
+            entry["conflict_rms_norm"] = {m: float(np.sqrt(v[i] / n))
+                                          for m, v in self.conflict_sq.items()}
+            entry["msdv_z"] = float(msdv[i])
+            entry["vi_pct"] = vomiting_incidence_pct(float(msdv[i]))
+            seats.append(entry)
         key = self.worst_model()
-        worst = int(np.argmax(self.fmss_final[key]))
+        worst = int(np.argmax(self.score_final[key]))
         return {"seats": seats, "worst_seat": seats[worst]["name"], "worst_seat_model": key,
+                "worst_seat_by": f"{score_keys(self.models[key])[0]}.{key}",
                 "cabin": {**self.cabin.to_dict(), "reference_m": list(self.reference_m)}}
 
 
@@ -404,7 +414,7 @@ class LiveCabin:
         out = {"stamp_ns": stamp, "fmss": {}, "norm": {}, "drive": {}}
         for name, res in results.items():
             norm = np.linalg.norm(res.conflict_head[..., -1, :], axis=-1)
-            out["fmss"][name] = res.fmss[..., -1].copy()
+            out["fmss"][name] = res.score[..., -1].copy()
             out["norm"][name] = norm
             out["drive"][name] = sev.P * hill(norm, sev.b_mps2, sev.n)
         self.last = out

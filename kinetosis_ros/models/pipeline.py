@@ -22,6 +22,14 @@ def make_model(name, params=None):
         raise InputError(f"unknown model {name!r}; choose from {sorted(MODELS)}") from None
 
 
+def score_keys(model):
+    """(final, max) summary keys of a model's score: ``fmss_final``/``fmss_max`` for FMSS,
+    ``msi_final_pct``/``msi_max_pct`` for IN1's MSI (%), by the model's ``score_name``."""
+    if model.score_name == "msi_pct":
+        return "msi_final_pct", "msi_max_pct"
+    return "fmss_final", "fmss_max"
+
+
 def fmss_from_body_states(states, state_derivatives, dt_s, model="nonlinear", params=None, state=None):
     """SVCResult for rigid-body states (..., T, 9) u v w p q r phi theta psi (FRD, SI)."""
     inputs = head_inputs_from_body_states(states, state_derivatives)
