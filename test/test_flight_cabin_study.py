@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 
+from kinetosis_ros.cli.cabin import study_seats_document
 from kinetosis_ros.contract import PRESET_NAMES
 from kinetosis_ros.flight import study
 from kinetosis_ros.io.cabin import load_cabin
@@ -23,6 +24,18 @@ def test_seat_at_the_cg_is_the_study_result_exactly_and_others_differ(designs, c
     # the seats do not change the CG result (same streams)
     plain = study.simulate_fmss(designs[:2], ceti, duration_s=120.0, seeds=(0, 1), chunk_s=50.0)
     assert np.array_equal(plain.fmss_final, run.fmss_final)
+
+
+def test_in1_seats_at_the_cg_are_the_study_msi_exactly(designs, ceti):
+    cabin = Cabin((0.0, 0.0, 0.0), (Seat("cg", (0.0, 0.0, 0.0)), Seat("aft", (-3.0, 1.0, 0.2))))
+    run = study.simulate_fmss(designs[:2], ceti, duration_s=60.0, dt_s=0.05, seeds=(2,),
+                              cabin=cabin, in1=True)
+    assert run.seat_msi_in1_final.shape == (2, 1, 2)
+    assert np.array_equal(run.seat_msi_in1_final[..., 0], run.msi_in1_final)
+    assert np.all(np.abs(run.seat_msi_in1_final[..., 1] / run.msi_in1_final - 1) > 1e-3)
+    assert np.array_equal(run.seat_fmss_final[..., 0], run.fmss_final)
+    doc = study_seats_document(cabin, run)
+    assert doc["seats"][1]["msi_in1_final_mean_pct"][designs[0].name] == run.seat_msi_in1_final[0, 0, 1]
 
 
 def test_gyro_differentiator_changes_seat_fmss_by_less_than_one_percent(designs, ceti):

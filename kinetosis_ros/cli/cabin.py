@@ -62,6 +62,9 @@ def study_seats_document(cabin, run):
         if run.seat_fmss_linear_final is not None:
             entry["fmss_linear_final_mean"] = {
                 n: float(v) for n, v in zip(names, run.seat_fmss_linear_final[..., i].mean(1))}
+        if run.seat_msi_in1_final is not None:
+            entry["msi_in1_final_mean_pct"] = {
+                n: float(v) for n, v in zip(names, run.seat_msi_in1_final[..., i].mean(1))}
         seats.append(entry)
     by_preset = {n: [s["fmss_final_mean"][n] for s in seats] for n in names}
     doc = {

@@ -330,6 +330,8 @@ class TurbulenceRun:
     seat_fmss_linear_final: np.ndarray = None
     seat_fmss_gyro_final: np.ndarray = None
     """The same with omega_dot from the gyro differentiator instead of the plant's states."""
+    seat_msi_in1_final: np.ndarray = None
+    """(designs, seeds, seats) IN1's MSI (%) at the end, seat by seat (``cabin`` and ``in1``)."""
     msi_in1_final: np.ndarray = None
     """IN1's MSI (%) at the end, (designs, seeds), when run with ``in1=True``."""
     msi_in1_trace: np.ndarray = None
@@ -405,9 +407,8 @@ def simulate_fmss(designs, ceti, duration_s=DEFAULT_DURATION_S, seeds=(0, 1, 2, 
 
         models["in1"] = IN1SVC()
     svc_state = {k: None for k in models}
-    # Seats: the paper's models only (IN1 is scored at the reference point).
-    paper_models = {k: m for k, m in models.items() if k != "in1"}
-    seats = _SeatRuns(cabin, paper_models, dt_s, gyro_derivative) if cabin is not None else None
+    # Seats: every model of the CG, one seat batch each (IN1 too, with in1=True).
+    seats = _SeatRuns(cabin, models, dt_s, gyro_derivative) if cabin is not None else None
     every = max(1, int(round(trace_every_s / dt_s)))
     traces = {k: [] for k in models}
     sums = {"phi": 0.0, "theta": 0.0, "w": 0.0, "u_pct": 0.0, "conflict": 0.0,
@@ -496,12 +497,13 @@ class _SeatRuns:
                 inputs, self.derivative(inputs.omega_head), self.r_rel_m)
             res = model.simulate(seat, self.dt_s, state=self.state[key])
             self.state[key] = res.state
-            self.last[key] = res.fmss[..., -1]
+            self.last[key] = res.score[..., -1]
 
     def results(self):
         return {"seat_names": self.cabin.names, "seat_fmss_final": self.last["nonlinear"],
                 "seat_fmss_linear_final": self.last.get("linear"),
-                "seat_fmss_gyro_final": self.last.get("gyro")}
+                "seat_fmss_gyro_final": self.last.get("gyro"),
+                "seat_msi_in1_final": self.last.get("in1")}
 
 
 GUST_STREAM, LOOP_STREAM = 0, 1
