@@ -26,6 +26,10 @@ TOPIC_TYPES = {
     contract.TOPIC_DIAGNOSTICS: contract.DIAGNOSTIC_ARRAY,
     **{"/" + contract.TOPIC_FMSS[m]: contract.VECTOR3_STAMPED for m in contract.TOPIC_FMSS},
     **{"/" + contract.TOPIC_CONFLICT[m]: contract.VECTOR3_STAMPED for m in contract.TOPIC_CONFLICT},
+    # the estimator with models [..., in1] (and score --model in1's result bags)
+    contract.absolute(contract.score_topic(contract.IN1_MODEL)): contract.MSI_TOPIC[1],
+    contract.absolute(contract.model_topic("conflict", contract.IN1_MODEL)):
+        contract.VECTOR3_STAMPED,
 }
 DEFAULT_SEATS = load_cabin(Path(__file__).resolve().parents[1] / "config" / "cabin.yaml").names
 TOPIC_TYPES.update(contract.seat_topics(DEFAULT_SEATS))
@@ -83,6 +87,8 @@ def test_layout_panels_and_message_paths_resolve_in_standard_types():
     assert {"/imu", "/controls", "/diagnostics", FMSS_TOPIC.format(model="nonlinear"),
             FMSS_TOPIC.format(model="linear"), CONFLICT_TOPIC.format(model="nonlinear"),
             CONFLICT_TOPIC.format(model="linear")} <= seen
+    # IN1's MSI
+    assert contract.absolute(contract.score_topic(contract.IN1_MODEL)) in seen
     # and every seat of the default cabin
     assert {"/" + contract.seat_topic(seat, "nonlinear") for seat in DEFAULT_SEATS} <= seen
 

@@ -27,7 +27,11 @@ def test_frame_shows_fmss_conflict_rate_and_diagnostics():
     assert not state.complete()  # the linear model has not reported
 
 
-def test_monitor_once_over_dds(ros_processes, rclpy_context):
+@pytest.mark.parametrize("values", [
+    {"nonlinear": (4.125, 0.75, 13.0), "linear": (5.5, 0.875, 15.0)},
+    {"nonlinear": (4.125, 0.75, 13.0), "in1": (5.5, 0.875, 15.0)},   # IN1: MSI % on msi/in1
+], ids=["paper", "nonlinear+in1"])
+def test_monitor_once_over_dds(ros_processes, rclpy_context, values):
     pytest.importorskip("rclpy")
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
@@ -37,19 +41,21 @@ def test_monitor_once_over_dds(ros_processes, rclpy_context):
     from kinetosis_ros.io import ros_messages as rm
     from kinetosis_ros.nodes.qos import reliable_qos
 
+    models_arg = [] if "linear" in values else ["--models", ",".join(values)]
     monitor = ros_processes.start([sys.executable, "-m", "kinetosis_ros.cli.main", "monitor",
-                                   "--once", "--duration", "60", "--width", "160"], name="monitor")
+                                   "--once", "--duration", "60", "--width", "160", *models_arg],
+                                  name="monitor")
     node = Node("fake_estimator", context=rclpy_context)
     types = rm.rclpy_types()
     pubs = {}
-    for m in ("nonlinear", "linear"):
-        pubs[f"f{m}"] = node.create_publisher(Vector3Stamped, f"kinetosis/fmss/{m}", reliable_qos())
+    for m in values:
+        pubs[f"f{m}"] = node.create_publisher(Vector3Stamped, contract.score_topic(m),
+                                              reliable_qos())
         pubs[f"c{m}"] = node.create_publisher(Vector3Stamped, f"kinetosis/conflict/{m}",
                                               reliable_qos())
     diag = node.create_publisher(DiagnosticArray, "/diagnostics", reliable_qos())
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
-    values = {"nonlinear": (4.125, 0.75, 13.0), "linear": (5.5, 0.875, 15.0)}
     k = 0
     deadline = time.monotonic() + 60
     while monitor.poll() is None and time.monotonic() < deadline:
@@ -67,7 +73,7 @@ def test_monitor_once_over_dds(ros_processes, rclpy_context):
     assert monitor.wait(10) == 0, monitor.log()
     text = monitor.log()
     for expected in ("4.1250", "5.5000", "0.7500", "+0.2500", "-0.1250", "+0.0550",
-                     "input rate 100.00 Hz", "OK"):
+                     "input rate 100.00 Hz", "OK", *values):
         assert expected in text, (expected, text)
 
 

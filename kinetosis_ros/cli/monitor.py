@@ -3,11 +3,12 @@
 Subscribes the ``kinetosis_estimator`` outputs (topic names from kinetosis_ros.contract,
 documented in docs/ros.md):
 
-* ``kinetosis/fmss/<model>`` (Vector3Stamped: x FMSS, y |dv|, z Hill drive),
+* ``kinetosis/fmss/<model>`` (Vector3Stamped: x FMSS, y |dv|, z Hill drive), for IN1
+  ``kinetosis/msi/in1`` (x MSI %; estimator ``models`` with ``in1``),
 * ``kinetosis/conflict/<model>`` (Vector3Stamped: dv in base_link, m/s^2),
 * ``/diagnostics`` (DiagnosticArray: input rate, gaps, bad samples, FMSS thresholds),
 
-and shows FMSS per model, the conflict components, the input rate and every diagnostic status;
+and shows FMSS (IN1: MSI %) per model, the conflict components, the input rate and every diagnostic status;
 with a cabin (estimator parameter ``cabin_file``) also every seat's FMSS and the worst seat, from
 the estimator's ``kinetosis_estimator: cabin`` status.
 ``--once`` prints one frame as soon as every model has reported (or at ``--duration``) and
@@ -36,7 +37,8 @@ def register(subparsers):
         epilog="example: kinetosis graph --duration 600 &  kinetosis monitor   "
         "(or: kinetosis monitor --once --timeout 20 for one frame in a script)")
     p.add_argument("--models", default="nonlinear,linear",
-                   help="comma-separated models (default %(default)s)")
+                   help="comma-separated models: nonlinear, linear, in1 (IN1's MSI %%, when "
+                   "the estimator runs it) (default %(default)s)")
     p.add_argument("--namespace", default="", help="namespace of the graph (default: none)")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
                    help="stop after S seconds (default: run until Ctrl-C)")
@@ -95,10 +97,11 @@ class MonitorState:
 
     def missing_topics(self):
         """The output topics that have not reported yet (for an honest 'nothing came' message)."""
-        from kinetosis_ros.contract import TOPIC_CONFLICT, TOPIC_FMSS
+        from kinetosis_ros.contract import model_topic, score_topic
 
         return [topic for m in self.models
-                for topic, seen in ((TOPIC_FMSS[m], self.fmss[m]), (TOPIC_CONFLICT[m], self.conflict[m]))
+                for topic, seen in ((score_topic(m), self.fmss[m]),
+                                    (model_topic("conflict", m), self.conflict[m]))
                 if seen is None]
 
     def seats(self):
@@ -131,7 +134,7 @@ def render(state: MonitorState):
     from rich.table import Table
 
     models = Table(title="kinetosis estimator", title_justify="left", expand=True)
-    for col in ("model", "FMSS (0-20)", "|dv| m/s^2", "drive P*h", "dv_x", "dv_y", "dv_z",
+    for col in ("model", "FMSS (0-20)|MSI %", "|dv| m/s^2", "drive P*h", "dv_x", "dv_y", "dv_z",
                 "stamp s", "msgs", "out Hz"):
         models.add_column(col, justify="left" if col == "model" else "right", no_wrap=True,
                           min_width=len(col))
@@ -183,21 +186,22 @@ def make_node(state, context, namespace=""):
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.node import Node
 
-    from kinetosis_ros.contract import TOPIC_CONFLICT, TOPIC_DIAGNOSTICS, TOPIC_FMSS
+    from kinetosis_ros.contract import (SCORED_MODEL_NAMES, TOPIC_DIAGNOSTICS, model_topic,
+                                        score_topic)
     from kinetosis_ros.io.ros_messages import diagnostic_array_to_dicts, stamp_to_ns
     from kinetosis_ros.nodes.qos import reliable_qos
 
     node = Node("kinetosis_monitor", namespace=namespace or None, context=context)
     for m in state.models:
-        if m not in TOPIC_FMSS:
-            raise InputError(f"unknown model {m!r}; choose from {sorted(TOPIC_FMSS)}")
+        if m not in SCORED_MODEL_NAMES:
+            raise InputError(f"unknown model {m!r}; choose from {sorted(SCORED_MODEL_NAMES)}")
         node.create_subscription(
-            Vector3Stamped, TOPIC_FMSS[m],
+            Vector3Stamped, score_topic(m),
             lambda msg, m=m: state.on_fmss(m, stamp_to_ns(msg.header.stamp),
                                            (msg.vector.x, msg.vector.y, msg.vector.z)),
             reliable_qos(100))
         node.create_subscription(
-            Vector3Stamped, TOPIC_CONFLICT[m],
+            Vector3Stamped, model_topic("conflict", m),
             lambda msg, m=m: state.on_conflict(m, stamp_to_ns(msg.header.stamp),
                                                (msg.vector.x, msg.vector.y, msg.vector.z)),
             reliable_qos(100))
