@@ -26,7 +26,7 @@ kinetosis_estimator:
   ros__parameters:
     input: imu                 # imu | odometry (Odometry + AccelStamped)
     input_qos: sensor_data     # sensor_data (best effort) | reliable
-    models: [nonlinear, linear]
+    models: [nonlinear, linear]  # the paper's models; add in1 for IN1's MSI (kinetosis/msi/in1)
     sample_rate_hz: 0.0        # nominal input rate, Hz (0 = median of the first intervals)
     max_gap_s: 1.0             # longest gap bridged by holding the last sample, s
     batch_size: 1              # samples per model call
@@ -37,7 +37,7 @@ kinetosis_estimator:
     qos_depth: 1000
     executor: auto             # auto (events unless use_sim_time) | events | single_threaded
     cabin_file: ""             # cabin YAML (e.g. config/cabin.yaml): every seat too; "" = none
-    seat_period_s: 0.1         # with a cabin: seat outputs every this many s of input stamps
+    seat_period_s: 0.1         # with a cabin or in1: seat/IN1 outputs every this many s of input stamps
 recorder:
   ros__parameters:
     topics: ['']               # empty = every topic (except `exclude`)
