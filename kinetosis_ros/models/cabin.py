@@ -29,6 +29,7 @@ import numpy as np
 
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import HeadInputs, body_from_head, omega_head_from_body_rates
+from kinetosis_ros.models.streaming import ChunkedSamples
 
 SEAT_NAME_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 """Seat names become ROS topic name tokens (``/kinetosis/seats/<name>/...``)."""
@@ -363,7 +364,7 @@ class CabinStream:
                 "cabin": {**self.cabin.to_dict(), "reference_m": list(self.reference_m)}}
 
 
-class LiveCabin:
+class LiveCabin(ChunkedSamples):
     """The seats of a live, one-sample-at-a-time IMU stream (the estimator's ``cabin_file``).
 
     Accepted samples (REP-145 specific force, gyro, orientation; base_link FLU / ENU) are
@@ -391,14 +392,6 @@ class LiveCabin:
         self.stream = CabinStream(self.cabin, self.cabin.imu_position_m, self.dt_s,
                                   {m: make_model(m, self.params) for m in self.model_names})
 
-    def add(self, stamp_ns, specific_force_flu, angular_velocity_flu, orientation_xyzw):
-        self._samples.append((int(stamp_ns), specific_force_flu, angular_velocity_flu,
-                              orientation_xyzw))
-
-    @property
-    def pending(self):
-        return len(self._samples)
-
     def flush(self):
         """Run the buffered samples; returns :attr:`last` (None if nothing was buffered)."""
         from kinetosis_ros.models.frames import head_inputs_from_imu
@@ -406,9 +399,8 @@ class LiveCabin:
 
         if not self._samples:
             return None
-        stamp = self._samples[-1][0]
-        s, w, q = (np.array([x[i] for x in self._samples], dtype=float) for i in (1, 2, 3))
-        self._samples = []
+        stamps, s, w, q = self.take()
+        stamp = int(stamps[-1])
         results = self.stream.update(head_inputs_from_imu(s, w, q, g=self.params.g_mps2))
         sev = self.params.severity
         out = {"stamp_ns": stamp, "fmss": {}, "norm": {}, "drive": {}}

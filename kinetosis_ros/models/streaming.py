@@ -288,7 +288,30 @@ class StreamingEstimator:
         return out
 
 
-class LiveIN1:
+class ChunkedSamples:
+    """Accepted IMU samples buffered for a stream run in chunks (the seats, IN1): :meth:`add`
+    one ``(stamp_ns, s, w, q)`` at a time, :meth:`take` them as arrays."""
+
+    _samples = ()
+
+    def add(self, stamp_ns, specific_force_flu, angular_velocity_flu, orientation_xyzw):
+        self._samples.append((int(stamp_ns), specific_force_flu, angular_velocity_flu,
+                              orientation_xyzw))
+
+    @property
+    def pending(self):
+        return len(self._samples)
+
+    def take(self):
+        """``(stamp_ns (N,), s, w, q (N, 3|3|4))`` of the buffered samples, emptying it."""
+        stamp = np.fromiter((x[0] for x in self._samples), dtype=np.int64,
+                            count=len(self._samples))
+        s, w, q = (np.array([x[i] for x in self._samples], dtype=float) for i in (1, 2, 3))
+        self._samples = []
+        return stamp, s, w, q
+
+
+class LiveIN1(ChunkedSamples):
     """The IN1 model (MSI %) on a live, one-sample-at-a-time IMU stream, run in chunks.
 
     Like :class:`~kinetosis_ros.models.cabin.LiveCabin`: accepted samples (REP-145, base_link
@@ -311,23 +334,12 @@ class LiveIN1:
         self._samples = []
         self.state = None
 
-    def add(self, stamp_ns, specific_force_flu, angular_velocity_flu, orientation_xyzw):
-        self._samples.append((int(stamp_ns), specific_force_flu, angular_velocity_flu,
-                              orientation_xyzw))
-
-    @property
-    def pending(self):
-        return len(self._samples)
-
     def flush(self):
         """Run the buffered samples.  Returns ``{"stamp_ns": (N,), "msi_pct", "norm", "drive":
         (N,), "conflict": (N, 3)}`` (y, z of ``kinetosis/msi/in1``: |dv|, ``P h``) or None."""
         if not self._samples:
             return None
-        stamp = np.fromiter((x[0] for x in self._samples), dtype=np.int64,
-                            count=len(self._samples))
-        s, w, q = (np.array([x[i] for x in self._samples], dtype=float) for i in (1, 2, 3))
-        self._samples = []
+        stamp, s, w, q = self.take()
         try:
             result = self.model.simulate(head_inputs_from_imu(s, w, q, g=self.params.g_mps2),
                                          self.dt_s, self.state)
