@@ -25,7 +25,6 @@ import subprocess
 import sys
 import threading
 import time
-from argparse import Namespace
 from pathlib import Path
 
 import pytest
@@ -56,11 +55,18 @@ def _load():
 # Harness: the graph's nodes with the graph's parameters, an independent subscriber
 # ---------------------------------------------------------------------------------------------
 def graph_args(**overrides):
-    """The options of `kinetosis graph` for a real-time graph that runs until stopped."""
-    args = dict(duration=0.0, rate=100.0, lockstep=False, preset="new", seed=1,
-                turbulence="medium", compress=False, params_file=None)
-    args.update(overrides)
-    return Namespace(**args)
+    """The options of `kinetosis graph` for a real-time graph that runs until stopped.
+
+    Parsed by the command's own parser, so an option the graph gains later (``--view``) has its
+    default here too instead of an AttributeError in ``node_params``."""
+    from kinetosis_ros.cli.main import build_parser
+
+    args = build_parser("graph").parse_args(["graph", "--duration", "0", "--rate", "100",
+                                             "--preset", "new", "--seed", "1",
+                                             "--turbulence", "medium"])
+    for name, value in overrides.items():
+        setattr(args, name, value)
+    return args
 
 
 class Graph:
