@@ -307,3 +307,32 @@ def test_live_cabin_in_any_chunks_equals_the_whole_stream():
     assert fmss == out["fmss"]["nonlinear"].max() and name in cabin.names
     live.restart()
     assert live.pending == 0
+
+
+def test_live_cabin_runs_in1_with_its_own_parameters():
+    """Live seats with IN1 beside the paper's model: IN1 gets IN1Params and its own P = 85 %,
+    so its seats equal an offline IN1 run of the seat batch (not IN1 with the paper's set)."""
+    from kinetosis_ros.models.cabin import LiveCabin
+    from kinetosis_ros.models.parameters import IN1Params
+    from kinetosis_ros.models.pipeline import make_model
+    from kinetosis_ros.models.severity import hill
+
+    dt = 0.01
+    t = np.arange(0, 30, dt)
+    x, xdot = sine_motion(t, {6: [(0.1, 0.2)], 2: [(0.4, 0.15)]}, seed=3)
+    s, w, q = frames.imu_from_body_states(x, xdot)
+    cabin = load_cabin("config/cabin.yaml")
+    whole = CabinStream(cabin, cabin.imu_position_m, dt,
+                        {"nonlinear": NonlinearSVC(), "in1": make_model("in1")})
+    expected = whole.update(frames.head_inputs_from_imu(s, w, q))
+    live = LiveCabin(cabin, dt, ("nonlinear", "in1"))
+    for i in range(len(t)):
+        live.add(int(i * dt * 1e9), s[i], w[i], q[i])
+    out = live.flush()
+    np.testing.assert_allclose(out["fmss"]["in1"], expected["in1"].score[:, -1], rtol=1e-9)
+    sev = IN1Params().severity
+    np.testing.assert_allclose(out["drive"]["in1"],
+                               sev.P * hill(out["norm"]["in1"], sev.b_mps2, sev.n), rtol=1e-12)
+    assert sev.P == 85.0
+    np.testing.assert_allclose(out["fmss"]["nonlinear"], expected["nonlinear"].score[:, -1],
+                               rtol=1e-9)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinetosis_ros.contract import MODEL_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import HeadInputs, body_from_head, omega_head_from_body_rates
 from kinetosis_ros.models.streaming import ChunkedSamples
@@ -389,8 +390,11 @@ class LiveCabin(ChunkedSamples):
         from kinetosis_ros.models.pipeline import make_model
 
         self._samples = []
-        self.stream = CabinStream(self.cabin, self.cabin.imu_position_m, self.dt_s,
-                                  {m: make_model(m, self.params) for m in self.model_names})
+        # The paper's models share the estimator's parameters; IN1 has its own (IN1Params):
+        # handing it the paper's set would run it with the wrong gains.
+        self.models = {m: make_model(m, self.params if m in MODEL_NAMES else None)
+                       for m in self.model_names}
+        self.stream = CabinStream(self.cabin, self.cabin.imu_position_m, self.dt_s, self.models)
 
     def flush(self):
         """Run the buffered samples; returns :attr:`last` (None if nothing was buffered)."""
@@ -402,9 +406,9 @@ class LiveCabin(ChunkedSamples):
         stamps, s, w, q = self.take()
         stamp = int(stamps[-1])
         results = self.stream.update(head_inputs_from_imu(s, w, q, g=self.params.g_mps2))
-        sev = self.params.severity
         out = {"stamp_ns": stamp, "fmss": {}, "norm": {}, "drive": {}}
         for name, res in results.items():
+            sev = self.models[name].params.severity  # P = 20 (FMSS) or 85 % (IN1's MSI)
             norm = np.linalg.norm(res.conflict_head[..., -1, :], axis=-1)
             out["fmss"][name] = res.score[..., -1].copy()
             out["norm"][name] = norm
