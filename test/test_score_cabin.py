@@ -144,3 +144,18 @@ def test_bad_cabin_file_exits_2_naming_the_key(tmp_path, capsys, bags):
     code = main(["score", str(bags / "cg"), "--cabin", str(path), "--json"])
     out, err = capsys.readouterr()
     assert code == 2 and out == "" and "seats[0].position_m" in err
+
+
+def test_shipped_example_cabin_loads_and_scores(tmp_path, capsys, bags):
+    """examples/cabin_two_rows.yaml (the README's starting point for a cabin of one's own):
+    it loads, and both seats score on a bag with a finite, positive FMSS."""
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "cabin_two_rows.yaml"
+    cabin = load_cabin(example)
+    assert [s.name for s in cabin.seats] == ["pilot", "rear_left"]
+    code, doc, _ = _json(capsys, bags / "cg", "--cabin", example)
+    assert code == 0 and [s["name"] for s in doc["seats"]] == ["pilot", "rear_left"]
+    assert all(np.isfinite(s["fmss_final"]["nonlinear"]) and s["fmss_final"]["nonlinear"] > 0
+               for s in doc["seats"])
+    assert doc["worst_seat"] in ("pilot", "rear_left")
