@@ -2,7 +2,10 @@
 
 Policy (also in docs/data.md)
 -----------------------------
-Samples are timed by their header stamps (log time only if every header stamp is zero).
+Samples are timed by their header stamps (log time only if every header stamp is zero).  The
+intervals are classified by :class:`kinetosis_ros.models.intervals.IntervalClassifier`, the
+classification the live estimator and the CSV tools use too (docs/data.md, "Stamp intervals",
+says what each of them does with each kind).
 
 =========================  ===================================================================
 finding                    what happens
@@ -35,6 +38,7 @@ import numpy as np
 
 from kinetosis_ros.contract import NS_PER_S
 from kinetosis_ros.errors import InputError
+from kinetosis_ros.models.intervals import GAP_FACTOR, IntervalClassifier, IntervalKind
 
 
 @dataclass(frozen=True)
@@ -49,7 +53,7 @@ class QualityPolicy:
     """
 
     max_gap_s: float = 1.0
-    gap_factor: float = 1.5
+    gap_factor: float = GAP_FACTOR
     drop_invalid: bool = False
 
 
@@ -69,6 +73,8 @@ class StreamQuality:
         self.what = what
         self.policy = policy
         self.nominal_dt_ns = int(nominal_dt_ns)
+        self.intervals = IntervalClassifier(self.nominal_dt_ns, policy.max_gap_s * NS_PER_S,
+                                            policy.gap_factor)
         self.samples = 0
         self.first_ns = None
         self.last_ns = None
@@ -115,8 +121,9 @@ class StreamQuality:
             t_after = t_kept[1:]
         else:
             t_after = t_kept
-        self._check_order(d, t_after, base)
-        self._count_gaps(d, t_after)
+        kinds = self.intervals.classify_array(d)
+        self._check_order(d, kinds, t_after, base)
+        self._count_gaps(d, kinds, t_after)
         if d.size:
             self.chunk_medians_ns.append(int(np.median(d)))
         self.last_ns = int(t_kept[-1])
@@ -143,22 +150,23 @@ class StreamQuality:
                 (codes == code).sum())
         self.dropped_invalid = self.dropped_by_status.get("non_finite", 0)
 
-    def _check_order(self, d, t_after, base):
-        repeated = np.flatnonzero(d == 0)
+    def _check_order(self, d, kinds, t_after, base):
+        repeated = np.flatnonzero(kinds == IntervalKind.REPEATED)
         if repeated.size:
             i = int(repeated[0])
             raise InputError(
                 f"{self.what}: repeated stamp: {repeated.size} sample(s) share the stamp of "
                 f"their predecessor (first at t = {self._t(t_after[i]):.6f} s, near sample "
                 f"#{base + i}); duplicated messages or a stuck clock")
-        backwards = np.flatnonzero(d < 0)
+        backwards = np.flatnonzero((kinds == IntervalKind.BACKWARDS)
+                                   | (kinds == IntervalKind.JUMP_BACK))
         if backwards.size:
             i = int(backwards[0])
             raise InputError(
                 f"{self.what}: non-monotonic stamps: time goes back by {-d[i] / NS_PER_S:.6f} s "
                 f"at t = {self._t(t_after[i] - d[i]):.6f} s (near sample #{base + i}); "
                 f"{backwards.size} backward step(s) in this chunk")
-        jumps = np.flatnonzero(d > self.policy.max_gap_s * NS_PER_S)
+        jumps = np.flatnonzero(kinds == IntervalKind.JUMP)
         if jumps.size:
             i = int(jumps[0])
             raise InputError(
@@ -166,12 +174,12 @@ class StreamQuality:
                 f"{self._t(t_after[i] - d[i]):.3f} s (longer than --max-gap "
                 f"{self.policy.max_gap_s:g} s); raise --max-gap to interpolate across it")
 
-    def _count_gaps(self, d, t_after):
-        gap = np.flatnonzero(d > self.policy.gap_factor * self.nominal_dt_ns)
+    def _count_gaps(self, d, kinds, t_after):
+        gap = np.flatnonzero(kinds == IntervalKind.GAP)
         if not gap.size:
             return
         self.gaps += int(gap.size)
-        self.dropped_samples += int(np.sum(np.rint(d[gap] / self.nominal_dt_ns) - 1))
+        self.dropped_samples += int(np.sum(self.intervals.missing_array(d[gap])))
         self.longest_gap_s = max(self.longest_gap_s, float(d[gap].max()) / NS_PER_S)
         for i in gap[: max(0, 10 - len(self.gap_list))]:
             self.gap_list.append((round(self._t(t_after[i] - d[i]), 6), float(d[i]) / NS_PER_S))

@@ -16,6 +16,7 @@ import numpy as np
 from kinetosis_ros.contract import IN1_MODEL, MODEL_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import head_inputs_from_imu
+from kinetosis_ros.models.intervals import IntervalClassifier, IntervalKind
 from kinetosis_ros.models.online import OneSampleStep
 from kinetosis_ros.models.parameters import SVCParams
 from kinetosis_ros.models.pipeline import make_model
@@ -53,6 +54,7 @@ class StreamingEstimator:
         self.models = {m: make_model(m, self.params) for m in self.model_names}
         self.dt_s = 1.0 / sample_rate_hz if sample_rate_hz > 0 else None
         self.max_gap_s = float(max_gap_s)
+        self.intervals = self._classifier()
         # filled: samples inserted by holding across a gap; skipped: samples the stamps say
         # are missing but that a restart passed over (a gap longer than max_gap_s); early:
         # samples less than half a nominal interval after the last one (input faster than the
@@ -116,31 +118,36 @@ class StreamingEstimator:
         sample = (int(stamp_ns), values[0:3], values[3:6], values[6:10])
         if self._last_stamp_ns is not None:
             interval_ns = stamp_ns - self._last_stamp_ns
-            if interval_ns == 0:
+            kind = self.intervals.classify(interval_ns)   # models.intervals: one home
+            if kind is IntervalKind.REPEATED:
                 self.counts["repeated"] += 1
                 return "repeated"
-            if interval_ns < 0:
-                if -interval_ns > self.max_gap_s * 1e9:
-                    # A restart of the source (bag loop, simulation reset): start over.
-                    self.counts["time_jumps"] += 1
-                    self._restart()
-                else:
-                    self.counts["out_of_order"] += 1
-                    return "out_of_order"
+            if kind is IntervalKind.BACKWARDS:
+                self.counts["out_of_order"] += 1
+                return "out_of_order"
+            if kind is IntervalKind.JUMP_BACK:
+                # A restart of the source (bag loop, simulation reset): start over.
+                self.counts["time_jumps"] += 1
+                self._restart()
+            elif kind is IntervalKind.EARLY:
+                # Faster than the nominal rate (a flood, a source at a higher rate): the
+                # models' fixed step would stretch time, so keep one sample per interval.
+                self.counts["early"] += 1
+                return "early"
             else:
-                if self.dt_s is not None and interval_ns < 0.5e9 * self.dt_s:
-                    # Faster than the nominal rate (a flood, a source at a higher rate): the
-                    # models' fixed step would stretch time, so keep one sample per interval.
-                    self.counts["early"] += 1
-                    return "early"
                 self.max_interval_s = max(self.max_interval_s, interval_ns * 1e-9)
-                if self.dt_s is not None:
+                if kind is IntervalKind.GAP:
                     self._bridge(interval_ns)
+                elif kind is IntervalKind.JUMP:
+                    self.counts["time_jumps"] += 1
+                    self.counts["skipped"] += self.intervals.missing(interval_ns)
+                    self._restart()
         if self.dt_s is None:
             self._startup.append(sample)
             if len(self._startup) > N_RATE_ESTIMATE:
                 stamps = np.array([x[0] for x in self._startup], dtype=np.int64)
                 self.dt_s = float(np.median(np.diff(stamps))) * 1e-9
+                self.intervals = self._classifier()
                 self._pending.extend(self._startup)
                 self._startup = []
         else:
@@ -179,16 +186,14 @@ class StreamingEstimator:
                          "drive": np.array([drive]), "norm": np.array([norm])}
         return out
 
+    def _classifier(self):
+        """Intervals in ns against the nominal one (none yet: no gaps while estimating it)."""
+        return IntervalClassifier(None if self.dt_s is None else self.dt_s * 1e9,
+                                  self.max_gap_s * 1e9)
+
     def _bridge(self, interval_ns):
-        """Fill a gap of whole missing samples by holding the last one (or restart)."""
-        k = int(round(interval_ns * 1e-9 / self.dt_s))
-        if k < 2:
-            return
-        if interval_ns * 1e-9 > self.max_gap_s:
-            self.counts["time_jumps"] += 1
-            self.counts["skipped"] += k - 1
-            self._restart()
-            return
+        """Fill a gap of whole missing samples by holding the last one."""
+        k = self.intervals.missing(interval_ns) + 1
         self.counts["gaps"] += 1
         stamp, s, w, q = self._last_sample
         step_ns = int(round(self.dt_s * 1e9))

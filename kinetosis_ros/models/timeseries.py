@@ -3,13 +3,16 @@
 The models need uniform sampling.  Slightly jittery stamps are resampled onto a uniform grid at
 the median interval (linear interpolation); anything that would be silently mis-integrated is
 rejected with a message naming the problem: non-finite values, stamps that go backwards or
-repeat, and gaps (time jumps) longer than ``max_gap_factor`` median intervals.
+repeat, and gaps (time jumps) longer than ``max_gap_factor`` median intervals -- the intervals
+classified by :class:`kinetosis_ros.models.intervals.IntervalClassifier`, as the live estimator
+and the bag scorer do (docs/data.md, "Stamp intervals").
 """
 from dataclasses import dataclass
 
 import numpy as np
 
 from kinetosis_ros.errors import InputError
+from kinetosis_ros.models.intervals import IntervalClassifier, IntervalKind
 
 JITTER_TOLERANCE = 0.01
 """Relative deviation of intervals from the median below which sampling counts as uniform."""
@@ -34,14 +37,16 @@ def check_stamps(t_s, what="time stamps", max_gap_factor=MAX_GAP_FACTOR):
     if not np.all(np.isfinite(t)):
         raise InputError(f"{what}: {int((~np.isfinite(t)).sum())} non-finite stamp(s)")
     dt = np.diff(t)
-    if np.any(dt < 0):
-        k = int(np.flatnonzero(dt < 0)[0])
-        raise InputError(f"{what}: time goes backwards at sample {k + 1} ({t[k]:.6f} s -> {t[k + 1]:.6f} s)")
-    if np.any(dt == 0):
-        k = int(np.flatnonzero(dt == 0)[0])
-        raise InputError(f"{what}: repeated stamp {t[k]:.6f} s at samples {k} and {k + 1}")
     median = float(np.median(dt))
-    if np.any(dt > max_gap_factor * median):
+    kinds = IntervalClassifier(median, max_gap_factor * median).classify_array(dt)
+    backwards = (kinds == IntervalKind.BACKWARDS) | (kinds == IntervalKind.JUMP_BACK)
+    if np.any(backwards):
+        k = int(np.flatnonzero(backwards)[0])
+        raise InputError(f"{what}: time goes backwards at sample {k + 1} ({t[k]:.6f} s -> {t[k + 1]:.6f} s)")
+    if np.any(kinds == IntervalKind.REPEATED):
+        k = int(np.flatnonzero(kinds == IntervalKind.REPEATED)[0])
+        raise InputError(f"{what}: repeated stamp {t[k]:.6f} s at samples {k} and {k + 1}")
+    if np.any(kinds == IntervalKind.JUMP):
         k = int(np.argmax(dt))
         raise InputError(
             f"{what}: time jump of {dt[k]:.3f} s at {t[k]:.3f} s ({dt[k] / median:.0f}x the median "
