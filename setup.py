@@ -93,7 +93,7 @@ setup(
     entry_points={
         "console_scripts": [
             "kinetosis = kinetosis_ros.cli.main:main",
-            *[f"{name} = {module}:main" for name, module in NODES.items()],
+            *[_executables["console_script"](name) for name in NODES],
         ],
     },
 )

@@ -17,14 +17,17 @@ NODES = {
 }
 
 
+def console_script(name):
+    """The ``console_scripts`` entry point of node ``name``: the guarded start of
+    ``kinetosis_ros.nodes.entry`` (not the module's ``main``, whose imports would run unguarded)."""
+    return f"{name} = {PACKAGE}.nodes.entry:{name}"
+
+
 def wrapper_source(name, module, interpreter):
     """Text of the ``lib/kinetosis_ros/<name>`` executable that ``ros2 run`` starts."""
     return (
         f"#!{interpreter}\n"
         f"# Generated for `ros2 run {PACKAGE} {name}`.\n"
-        "from kinetosis_ros.nodes.signals import startup_guard\n"
-        "with startup_guard('__main__'):  # Ctrl-C while it loads: exit 0\n"
-        f"    from {module} import main\n"
-        "from kinetosis_ros.nodes.lifecycle import exit_node_process\n"
-        "exit_node_process(main())\n"
+        "from kinetosis_ros.nodes.entry import run  # guards the imports against Ctrl-C\n"
+        f"run({module!r})\n"
     )

@@ -8,9 +8,12 @@ messages of the complete chunks before a cut; the scorer must have scored exactl
 import json
 import os
 import random
+import re
 import shutil
+import struct
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -134,6 +137,75 @@ def test_bit_flips(source_mcap, tmp_path, capsys, fault_tally, seed):
     out_dir.mkdir()
     code, doc, err, out = score(capsys, flipped, out_dir)
     fault_tally.record("file with 3 flipped bits", check_outcome(code, doc, err, out, out_dir))
+
+
+def chunk_crcs(path):
+    """``(uncompressed_crc, crc of the decompressed records)`` of every chunk, by the ``mcap``
+    package (independent of the scan under test)."""
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    out = []
+    with open(path, "rb") as f:
+        for record in StreamReader(f, skip_magic=False, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                data = record.data
+                if record.compression == "zstd":
+                    data = zstandard.ZstdDecompressor().decompress(
+                        data, max_output_size=record.uncompressed_size)
+                out.append((record.uncompressed_crc, zlib.crc32(data)))
+    return out
+
+
+@pytest.mark.parametrize("with_crc", [True, False])
+def test_silent_bit_flip_in_a_value_is_caught_by_the_chunk_crc(tmp_path, capsys, fault_tally,
+                                                                with_crc):
+    """A flipped low mantissa bit of one gyro value keeps every record well formed and the value
+    plausible: only the chunk's CRC-32, which the recorder's writer now writes, can tell.  The
+    ``with_crc=False`` case zeroes the CRCs (as the writer did before) to show that the same
+    flip then scores as if nothing happened: the test fails without the CRCs."""
+    path = recorder_bag(tmp_path / "bag", "none")
+    crcs = chunk_crcs(path)
+    assert len(crcs) > 10 and all(written == actual != 0 for written, actual in crcs)
+    data = bytearray(path.read_bytes())
+    stamps = np.arange(N_SAMPLES) / RATE
+    _, w, _ = MOTION.imu(stamps)
+    k = N_SAMPLES // 2
+    target = struct.pack("<d", float(w[k, 1]))
+    hits = [m.start() for m in re.finditer(re.escape(target), data)]  # the motion is periodic
+    i = min(hits, key=lambda h: abs(h - len(data) // 2))   # a pitch rate mid-file
+    data[i] ^= 0x01   # the least significant mantissa bit: a change of ~1e-16 relative
+    if not with_crc:
+        for pos in chunk_positions(bytes(data)):
+            data[pos + 33:pos + 37] = b"\0\0\0\0"
+    flipped = tmp_path / "flip.mcap"
+    flipped.write_bytes(bytes(data))
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    code, doc, err, out = score(capsys, flipped, out_dir)
+    check_outcome(code, doc, err, out, out_dir)
+    if with_crc:
+        assert code == 1 and doc["partial"], err
+        assert any("CRC-32 mismatch" in r for r in doc["partial_reasons"]), doc["partial_reasons"]
+        assert 0.3 * N_SAMPLES < doc["samples"] < 0.7 * N_SAMPLES   # up to the damaged chunk
+        fault_tally.record("bit flip inside a value (chunk CRC)", True)
+    else:
+        assert code == 0 and doc["samples"] == N_SAMPLES   # undetectable without the CRC
+
+
+def chunk_positions(data):
+    """Byte offsets of the Chunk records of an MCAP file (walking the records)."""
+    pos, out = 8, []
+    while pos + 9 <= len(data):
+        op = data[pos]
+        length = struct.unpack_from("<Q", data, pos + 1)[0]
+        if op == 0x06:
+            out.append(pos)
+        if op in (0x0F, 0x02):   # data end, footer
+            break
+        pos += 9 + length
+    return out
 
 
 def test_empty_text_and_foreign_files(tmp_path, capsys, fault_tally):

@@ -480,6 +480,45 @@ def test_ctrl_c_during_start_up_exits_0_at_once(graph, tmp_path, delay_s):
     assert_clean_log(est)
 
 
+def _installed_launchers():
+    """The two other ways a node process starts: the console script pip/colcon generate
+    (``<venv>/bin/<node>``) and the ``lib/kinetosis_ros/<node>`` wrapper ``ros2 run`` starts."""
+    prefix = Path(sys.prefix)
+    return {"console script": prefix / "bin" / "kinetosis_estimator",
+            "ros2 run wrapper": prefix / "lib" / "kinetosis_ros" / "kinetosis_estimator"}
+
+
+@pytest.mark.parametrize("launcher", sorted(_installed_launchers()))
+def test_ctrl_c_during_start_up_of_installed_executables_exits_0(graph, tmp_path, launcher):
+    """The console scripts and the ros2-run wrappers import the node module as a library, so
+    the module's own start-up guard does not apply: they start through nodes.entry, which
+    guards the import.  SIGINT 1 s after start (imports, numba compiling from an empty cache)."""
+    from kinetosis_ros.cli.graph import node_params
+    from kinetosis_ros.processes import ManagedProcess, node_command
+
+    path = _installed_launchers()[launcher]
+    if not path.exists():
+        pytest.skip(f"{path} not installed (run scripts/bootstrap.sh or kinetosis ros-install)")
+    argv = node_command("kinetosis_ros.nodes.kinetosis_estimator",
+                        node_params(graph.args, "kinetosis_estimator", tmp_path / "unused"))
+    argv = [str(path), *argv[3:]]           # in place of "python -m module"
+    env = dict(graph.env, NUMBA_CACHE_DIR=str(tmp_path / "numba_cache"))
+    est = ManagedProcess(argv, env, tmp_path / "est.log", "kinetosis_estimator")
+    graph.procs[f"est_{launcher}"] = est
+    time.sleep(1.0)
+    up = est.poll() is None
+    t_signal = time.monotonic()
+    est.signal(signal.SIGINT)
+    code, stop_s = stopped_within(est, t_signal, stop_limit_s())
+    ok = up and code == 0 and stop_s is not None and stop_s < stop_limit_s()
+    record_case("node signals", f"estimator SIGINT 1 s after start ({launcher})", ok, None,
+                f"exit {code} after {stop_s:.2f} s, {_load()}" if stop_s else "hung")
+    assert up, est.log()
+    assert code == 0, est.log()
+    assert "Traceback" not in est.log() and "KeyboardInterrupt" not in est.log(), est.log()
+    assert_clean_log(est)
+
+
 def test_estimator_killed_and_restarted_mid_run_recovers(streaming_graph):
     graph, probe = streaming_graph
     est = graph.procs["kinetosis_estimator"]

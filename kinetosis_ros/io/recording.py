@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import struct
+import zlib
 from pathlib import Path
 
 from kinetosis_ros.errors import InputError
@@ -53,6 +55,7 @@ class BagWriter:
         elif compression != "none":
             raise InputError(f"compression {compression!r}: use 'none' or 'zstd'")
         self._writer.open()
+        _write_chunk_crcs(self._writer.storage)
         self._connections = {}
         self.counts = {}
 
@@ -96,6 +99,34 @@ class BagWriter:
         """Write the MCAP summary and metadata.yaml."""
         if self._writer.storage is not None:
             self._writer.close()
+
+
+_CHUNK_CRC_AT = 1 + 8 + 8 + 8 + 8
+"""Byte offset of ``uncompressed_crc`` in an MCAP Chunk record: opcode (1), record length (8),
+message start and end time (8 + 8), uncompressed size (8)."""
+
+
+def _write_chunk_crcs(storage):
+    """Make the rosbags MCAP storage write every chunk's CRC-32 of its uncompressed records.
+
+    rosbags writes 0 ("not computed"), so a flipped bit in an uncompressed chunk, or one zstd
+    still decompresses, would change a value unseen.  The CRC is patched into the record that
+    rosbags has just written, at the field's place in the MCAP format, so nothing else about
+    the file changes; the scan (:mod:`kinetosis_ros.io.mcap_records`), the ``mcap`` package and
+    rosbags read it.
+    """
+    close_chunk = storage.close_chunk
+
+    def close_chunk_with_crc():
+        crc = zlib.crc32(storage.chunk.bio.getbuffer())
+        start = storage.bio.tell()
+        close_chunk()
+        end = storage.bio.tell()
+        storage.bio.seek(start + _CHUNK_CRC_AT)
+        storage.bio.write(struct.pack("<I", crc))
+        storage.bio.seek(end)
+
+    storage.close_chunk = close_chunk_with_crc
 
 
 # ---------------------------------------------------------------------------------------------
