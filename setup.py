@@ -51,6 +51,7 @@ setup(
     install_requires=[
         "numpy>=1.24",
         "scipy>=1.10",
+        "threadpoolctl>=3",       # one BLAS thread for the synthesis's small matrices
         "control>=0.10",
         "matplotlib>=3.7",
         "numba>=0.59",

@@ -135,6 +135,82 @@ def test_hover_linearisation_equals_the_nonlinear_model_for_small_inputs():
         np.testing.assert_allclose(red, full, atol=1e-7)
 
 
+def _small_tilting_motion(amp=0.01, w=1.3, duration_s=60.0, dt=0.01):
+    """A small roll-and-pitch oscillation from rest: (t, phi, theta, omega_head, gravity_head)."""
+    t = np.arange(0, duration_s, dt)
+    phi, theta = amp * (1 - np.cos(w * t)), amp * (1 - np.cos(0.7 * w * t))
+    p, q = amp * w * np.sin(w * t), amp * 0.7 * w * np.sin(0.7 * w * t)
+    omega_head = np.stack([p, -q, 0 * t], axis=-1)
+    g = 9.81
+    gravity = np.stack([-g * np.sin(theta), -g * np.sin(phi) * np.cos(theta),
+                        -g * np.cos(phi) * np.cos(theta)], axis=-1)
+    return t, phi, theta, omega_head, gravity
+
+
+def test_in1_rest_linearisation_equals_nonlinear_in1_for_small_inputs():
+    """IN1 linearised about upright rest (as the paper model about hover): for a 0.01 rad
+    roll-and-pitch oscillation (specific force = minus gravity, with its rates) the linear
+    conflict equals nonlinear IN1's in x and y to 0.2 %; the surrogate's conflict model (gravity
+    estimate as the integral of the rates, observable part) has the full model's transfer
+    function."""
+    import scipy.signal
+
+    from kinetosis_ros.models.svc_in1 import IN1SVC
+    from kinetosis_ros.models.svc_linear import in1_conflict_model, in1_rest_matrices
+
+    t, _, _, omega_head, gravity = _small_tilting_motion()
+    f_head = -gravity
+    nonlinear = IN1SVC().simulate_specific_force(f_head, omega_head, 0.01).conflict_head
+    A, B = in1_rest_matrices()
+    C = np.zeros((3, 21))
+    C[:, 0:3], C[:, 3:6] = np.eye(3), -np.eye(3)
+    u = np.concatenate([f_head - np.array([0, 0, 9.81]), omega_head], axis=-1)
+    _, linear, _ = scipy.signal.lsim(scipy.signal.StateSpace(A, B, C, np.zeros((3, 6))), u, t)
+    scale = np.abs(nonlinear).max()
+    assert scale > 1e-3
+    assert np.abs(linear - nonlinear)[:, :2].max() < 2e-3 * scale
+    m = in1_conflict_model()
+    assert np.all(np.linalg.eigvals(m.A).real < 0)
+    for sk in 1j * np.array([0.02, 0.3, 2.0]):
+        full = C @ np.linalg.solve(sk * np.eye(21) - A, B)
+        gravity_of_rate = np.vstack([np.hstack([np.eye(3), np.zeros((3, 3))]),
+                                     np.hstack([np.zeros((3, 3)), np.eye(3)]),
+                                     np.hstack([np.zeros((3, 3)), m.K_g / sk])])
+        red = m.C @ np.linalg.solve(sk * np.eye(m.A.shape[0]) - m.A, m.B) @ gravity_of_rate
+        np.testing.assert_allclose(red, full, atol=1e-7)
+
+
+@pytest.mark.parametrize("extra", [None, ROBUST])
+def test_in1_surrogate_ranks_designs_as_nonlinear_in1(presets, extra):
+    """The IN1 surrogate against the nonlinear IN1 study (2 seeds, 20 min) of every stable
+    preset and of a high-gain roll PID that lets the helicopter drift (large body velocities:
+    the transport term omega x V dominates its conflict): the same ranking, and each within
+    5 % (presets) / 20 % (the drifting design, whose velocity is far from Gaussian)."""
+    from kinetosis_ros.flight.acah import Gains
+    from kinetosis_ros.flight.design import ACAHDesign
+    from kinetosis_ros.flight.study import simulate_fmss
+    from kinetosis_ros.flight.turbulence import ceti_table
+
+    base = presets["aggressive"]
+    gains = dict(presets["new"].gains)
+    gains["roll"] = Gains(44.2, 0.41, 5.51, acah.TF_PID_S)
+    gains["pitch"] = Gains(20.4, 25.2, 4.13, acah.TF_PID_S)
+    drifting = ACAHDesign(name="drifting", targets_rad_s=base.targets_rad_s, gains=gains,
+                          decoupling=base.decoupling, plant=base.plant,
+                          kinds={a: g.kind for a, g in gains.items()}, target_source="test")
+    ceti = ceti_table(base.plant, "medium")
+    surrogate = synthesis.Surrogate(ceti, extra, model="in1")
+    designs = [d for d in (*presets.values(), drifting) if surrogate.evaluate(d)["stable"]]
+    assert len(designs) >= 3
+    predicted = np.array([surrogate.evaluate(d)["fmss"] for d in designs])
+    run = simulate_fmss(designs, ceti, seeds=range(2), unmodelled=extra, in1=True)
+    study = run.msi_in1_final.mean(axis=1)
+    assert list(np.argsort(predicted)) == list(np.argsort(study))
+    error = np.abs(predicted / study - 1.0)
+    assert np.all(error[:-1] < 0.05), dict(zip(run.names, error))
+    assert error[-1] < 0.20
+
+
 def test_expected_hill_equals_monte_carlo():
     rng = np.random.default_rng(0)
     lam = np.array([0.02, 0.1, 0.4]) ** 2
@@ -229,12 +305,41 @@ def test_synthesize_json_and_parameter_file(tmp_path):
     assert params["kd"][2] == pytest.approx(pitch["kd"], rel=1e-12)
 
 
+def test_synthesize_in1_meets_its_constraints_and_beats_the_presets_under_in1(tmp_path):
+    """--model in1 on a short problem (2 seeds, 5 minutes) with the actuator and the delay:
+    every constraint holds; under nonlinear IN1 the synthesised design is lower on every seed
+    than every feasible preset and than every stable one (here none is feasible: ads33 misses
+    the DRBs, new the pitch PM); the JSON shows the IN1 surrogate and the study."""
+    out = _run(tmp_path, "--delay", "0.1", "--actuator-bandwidth", "40", "--model", "in1",
+               "--seeds", "2", "--duration", "300", "--maxiter", "8", "--json")
+    assert out.returncode == 0, out.stderr[-3000:]
+    d = json.loads(out.stdout)
+    assert d["feasible"] and all(c["ok"] for c in d["constraints"])
+    obj = d["objective"]
+    assert obj["model"] == "in1" and obj["score"] == "msi_pct" and len(obj["final_per_seed"]) == 2
+    assert d["msi_in1_final_mean_pct"] == obj["final_mean"]
+    assert "IN1" in d["surrogate"]["model"] and d["surrogate"]["msi_final_pct"] > 0
+    # 5 minutes: the start-up transient that the stationary surrogate leaves out weighs more
+    # (-16 % measured); the 20-minute agreement is tested above
+    assert abs(d["surrogate"]["relative_error_vs_nonlinear"]) < 0.25
+    stable = {n: p for n, p in d["presets"].items() if p["msi_in1_final_mean_pct"] is not None}
+    assert set(stable) == {"ads33", "new"}
+    for name, p in stable.items():
+        assert p["synthesised_lower_on_every_seed"], name
+        assert all(s < v for s, v in zip(obj["final_per_seed"], p["msi_in1_final_per_seed_pct"]))
+    for p in d["presets"].values():
+        if p["feasible"]:
+            assert p["synthesised_lower_on_every_seed"]
+    assert d["reduction_pct"]["vs_new"] > 0 and d["reduction_pct"]["vs_ads33"] > 0
+    assert d["fmss_final_mean"] > 0          # the paper model's FMSS of the same design too
+
+
 @pytest.mark.parametrize("args, message", [
     (["--delay", "-0.1"], "--delay must be a non-negative"),
     (["--pm-min", "95"], "--pm-min must be in"),
     (["--pm-min", "-1"], "--pm-min must be in"),
     (["--free", "roll,bogus"], "free axes"),
-    (["--model", "in1"], "not implemented for it yet"),
+    (["--model", "bogus"], "invalid choice"),
     (["--seeds", "0"], "seeds must be at least 1"),
 ])
 def test_bad_options_exit_2_with_a_message(tmp_path, args, message):

@@ -18,6 +18,7 @@ from kinetosis_ros.flight.turbulence import W20_KT
 
 EXAMPLE = """example:
   kinetosis synthesize --delay 0.1 --actuator-bandwidth 40 --out gains.yaml
+  kinetosis synthesize --delay 0.1 --actuator-bandwidth 40 --model in1 --json
   kinetosis graph --duration 60 --lockstep --params-file gains.yaml
 """
 
@@ -28,7 +29,8 @@ def register(subparsers):
     p = subparsers.add_parser(
         "synthesize", help="kinetosis-optimal ACAH gains under margin, ADS-33 and activity limits",
         description="Find the roll/pitch ACAH gains that minimise the paired mean 20-minute "
-                    "FMSS of the study (same CETI seeds as `kinetosis study`) while the whole "
+                    "FMSS (--model in1: IN1's MSI) of the study (same CETI seeds as `kinetosis "
+                    "study`) while the whole "
                     "MIMO loop is stable and every loop keeps PM, GM, DRB and DRP with the "
                     "actuator and delay in the loop, and no control moves more than "
                     "--rms-factor times the `new` preset's.  Search: differential evolution + "
@@ -52,7 +54,10 @@ def register(subparsers):
                    help="axes whose gains are decision variables (default roll,pitch; heave and "
                         "yaw stay at the `new` design unless listed)")
     g.add_argument("--model", choices=core.MODELS, default="paper",
-                   help="kinetosis model (default paper; in1 once it is available)")
+                   help="kinetosis model of the objective: paper (the paper-calibrated 6-DOF "
+                        "SVC model, FMSS) or in1 (the published IN1 model, MSI %%; searched on "
+                        "its own linear surrogate, confirmed by its nonlinear study) (default "
+                        "paper)")
     g.add_argument("--turbulence", choices=tuple(W20_KT), default="medium",
                    help="CETI level (default medium)")
     g.add_argument("--seeds", type=int, default=4, help="turbulence seeds 0..N-1 (default 4)")
@@ -137,9 +142,11 @@ def write_parameter_file(path, doc):
     from kinetosis_ros.flight.synthesis import acah_parameters
 
     params = acah_parameters(doc)
+    obj = doc["objective"]
     lines = [f"# kinetosis synthesize: {doc['problem']}",
-             f"# study FMSS {doc['fmss_final_mean']:.4g} (seeds {doc['problem']['seeds']}), "
-             f"surrogate {doc['surrogate']['fmss_final']:.4g}",
+             f"# study {obj['label']} {obj['final_mean']:.4g} (seeds {doc['problem']['seeds']}), "
+             f"surrogate {doc['surrogate']['objective_final']:.4g}; paper-model FMSS "
+             f"{doc['fmss_final_mean']:.4g}",
              "acah_controller:", "  ros__parameters:"]
     for name, value in params.items():
         if isinstance(value, list):
@@ -170,15 +177,18 @@ def print_summary(doc):
     for row in doc["constraints"]:
         v = "inf" if row["value"] is None else f"{row['value']:.4g}"
         print(f"  {row['name']:34} {v:>9} limit {row['limit']:.4g}  {'ok' if row['ok'] else 'VIOLATED'}")
-    s = doc["surrogate"]
-    print(f"FMSS after {doc['problem']['duration_s']:g} s: {sig(doc['fmss_final_mean'])} +- "
-          f"{sig(doc['fmss_final_std'])} (nonlinear study), surrogate {sig(s['fmss_final'])} "
-          f"({100 * s['relative_error_vs_nonlinear']:+.1f} %)")
+    s, obj = doc["surrogate"], doc["objective"]
+    in1 = obj["model"] == "in1"
+    print(f"{obj['label']} after {doc['problem']['duration_s']:g} s: {sig(obj['final_mean'])} "
+          f"+- {sig(obj['final_std'])} (nonlinear study), surrogate {sig(s['objective_final'])} "
+          f"({100 * s['relative_error_vs_nonlinear']:+.1f} %)"
+          + (f"; paper-model FMSS {sig(doc['fmss_final_mean'])}" if in1 else ""))
     for name, p in doc["presets"].items():
-        f = "unstable" if p["fmss_final_mean"] is None else f"{sig(p['fmss_final_mean'])}"
+        value = p["msi_in1_final_mean_pct"] if in1 else p["fmss_final_mean"]
+        f = "unstable" if value is None else f"{sig(value)}"
         state = "feasible" if p["feasible"] else "violates " + ", ".join(p["violated"])
         lower = p.get("synthesised_lower_on_every_seed")
-        print(f"  {name:10} FMSS {f:>8}  {state}"
+        print(f"  {name:10} {'MSI %' if in1 else 'FMSS'} {f:>8}  {state}"
               + ("" if lower is None else f"; synthesised lower on every seed: {lower}"))
     r = doc["reduction_pct"]
     print("reduction: " + ", ".join(f"{k} {sig(v)} %" for k, v in r.items() if v is not None))

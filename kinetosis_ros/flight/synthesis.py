@@ -29,22 +29,37 @@ check still catches) a box bound, and every box point is a well-defined controll
 
 Objective: a surrogate for the search, the nonlinear study for the answer
 -------------------------------------------------------------------------
-The search minimises :class:`Surrogate`: the expected final FMSS of the kinetosis model
-linearised about its gravity-adapted hover equilibrium (which keeps the canal term that the
-paper's ``x = 0`` linearisation drops), driven by the closed loop under CETI.  The stationary
-covariance of loop and kinetosis states is one Lyapunov equation (the closed-loop spectra
-integrated exactly); with ``dv ~ N(0, Sigma)`` and the Hill exponent 2, the expected Hill value
-is the one-dimensional integral
+The objective is the final score of the study's nonlinear kinetosis model: FMSS of the paper's
+model (``model="paper"``) or the MSI (%) of the published IN1 model (``model="in1"``).  The
+search minimises :class:`Surrogate`: the expected final score of the kinetosis model
+linearised about its gravity-adapted rest state (the paper's model about hover, which keeps the
+canal term that the paper's ``x = 0`` linearisation drops; IN1 the same way about upright rest,
+its gravity estimate -- the integral of the rates -- closed through the loop), driven by the
+closed loop under CETI.  The stationary covariance of loop and kinetosis states is one block-
+triangular Lyapunov system (the closed-loop spectra integrated exactly).
+
+Two effects the plain linear covariance misses, measured on designs of the search: the specific
+force of the study carries the rigid-body transport term ``omega_b x V_b``
+(:func:`~kinetosis_ros.models.frames.specific_force_body`), and an ACAH loop leaves the body
+velocities to slow modes (time constants of minutes) whose variance grows through the whole
+exposure: with large gains the drift times the rates dominated the conflict (the surrogate
+said 2.6 % MSI where IN1 gave 5.3 %).  The surrogate therefore adds one kinetosis copy per
+velocity component driven by ``omega x e_k``, scales it by the (slow) velocity, follows the
+velocities' covariance from rest, ``P_V(t) = [P - e^{Ft} P e^{F't}]_V`` over 12 cells of the
+exposure, and averages the Hill term over the velocity (its dominant direction by 12-node
+Gauss-Hermite, the others in expectation).  Given the velocity the conflict is Gaussian, and
+with the Hill exponent 2 its expected Hill value is the one-dimensional integral
 
     E[h] = 1 - int_0^inf e^-t prod_i (1 + 2 t lambda_i / b^2)^(-1/2) dt     (lambda_i: eig Sigma)
 
-(Gauss-Laguerre, 64 nodes), and the lag ``P/(tau_I s + 1)^2`` from rest gives
-``FMSS(T) = P E[h] (1 - e^(-T/tau_I) (1 + T/tau_I))``.  The same Lyapunov solution gives every
+(Gauss-Laguerre, 64 nodes); the lag ``P/(tau_I s + 1)^2`` from rest weighs the cells, and the
+weights sum to ``1 - e^(-T/tau_I) (1 + T/tau_I)``.  The same Lyapunov solution gives every
 control deflection's rms.  The optimiser is scipy's ``differential_evolution`` (global,
 feasibility rules for the constraints, seeded so the answer is reproducible) followed by a local
 polish (COBYLA from the best member).  The result is then run through the nonlinear study with the
 presets on the same seeds (paired), and the JSON shows both numbers.
 """
+import contextlib
 import functools
 import math
 import time
@@ -83,6 +98,17 @@ DE_MAXITER = 20
 DE_SEED = 11
 """Differential evolution: population per dimension, generations, seed (reproducible)."""
 _LAGUERRE = np.polynomial.laguerre.laggauss(64)
+EXPOSURE_CELLS = 12
+"""Cells of the exposure over which the surrogate follows the velocities' covariance."""
+
+
+def _hermite(k):
+    """Gauss-Hermite nodes and weights (summing to 1) of the standard normal."""
+    x, w = np.polynomial.hermite_e.hermegauss(k)
+    return x, w / w.sum()
+
+
+_HERMITE_1D = _hermite(12)
 
 
 @dataclass(frozen=True)
@@ -129,10 +155,6 @@ class SynthesisProblem:
                              f"{self.rms_factor}")
         if self.model not in MODELS:
             raise InputError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
-        if self.model != "paper":
-            raise InputError(f"model {self.model!r}: synthesis is not implemented for it yet "
-                             "(the surrogate needs its hover linearisation); use 'paper' (the "
-                             "paper-calibrated 6-DOF SVC model)")
         if self.maxiter < 1 or self.popsize < 2:
             raise InputError("maxiter must be >= 1 and popsize >= 2")
 
@@ -264,32 +286,138 @@ def expected_hill(eigenvalues, b, n=2.0):
     return float(np.sum(weights * s / (1.0 + s)) / np.sum(weights))
 
 
+def expected_hill_batch(eigenvalues, b, n=2.0):
+    """:func:`expected_hill` over a batch: ``eigenvalues`` (..., 3) -> (...)."""
+    lam = np.clip(np.asarray(eigenvalues, float), 0.0, None)
+    if n != 2.0:
+        flat = lam.reshape(-1, lam.shape[-1])
+        return np.array([expected_hill(row, b, n) for row in flat]).reshape(lam.shape[:-1])
+    t, w = _LAGUERRE
+    terms = np.prod((1.0 + 2.0 * t[:, None] * lam[..., None, :] / b**2) ** -0.5, axis=-1)
+    return 1.0 - terms @ w
+
+
+def _solve_sylvester_schur(schur_a, schur_b, Q):
+    """X with ``A X + X B' = Q`` from the real Schur forms ``(T, U)`` of A and B (LAPACK
+    trsyl; Bartels-Stewart as scipy's solvers, without recomputing the Schur forms)."""
+    Ta, Ua = schur_a
+    Tb, Ub = schur_b
+    Y, scale, info = scipy.linalg.lapack.dtrsyl(Ta, Tb, Ua.T @ Q @ Ub, tranb="T")
+    if info < 0:
+        raise ValueError(f"trsyl: illegal argument {-info}")
+    return Ua @ (Y / scale) @ Ub.T
+
+
 def lag_gain(duration_s, tau_I_s):
     """Step response of ``1/(tau_I s + 1)^2`` at ``duration_s``: ``1 - e^-x (1 + x)``."""
     x = duration_s / tau_I_s
     return 1.0 - math.exp(-x) * (1.0 + x)
 
 
-class Surrogate:
-    """Stationary closed-loop + kinetosis covariance of a design (module docstring)."""
+OBJECTIVES = {"paper": ("fmss", "FMSS (0-20)"), "in1": ("msi_pct", "IN1 MSI (%)")}
+"""Per kinetosis model: the name of the objective's score and its label."""
 
-    def __init__(self, ceti, unmodelled=None, params=None, duration_s=DEFAULT_DURATION_S):
+
+class Surrogate:
+    """Stationary closed-loop + kinetosis covariance of a design (module docstring).
+
+    ``model``: ``"paper"`` (the paper-calibrated 6-DOF SVC model, linearised about its
+    gravity-adapted hover state, :func:`~kinetosis_ros.models.svc_linear.
+    hover_equilibrium_matrices`) or ``"in1"`` (IN1 linearised the same way about upright rest,
+    :func:`~kinetosis_ros.models.svc_linear.in1_conflict_model`; its gravity estimate, the
+    integral of the rates, is closed through the loop: in a stable loop the integral of a
+    rate without a white-noise part is the static map ``K_g R F^-1`` of the loop states).
+    The expected final score is FMSS for the paper's model and MSI (%) for IN1 (same Hill and
+    lag, IN1's ``P = 85 %``).
+    """
+
+    def __init__(self, ceti, unmodelled=None, params=None, duration_s=DEFAULT_DURATION_S,
+                 model="paper"):
         from kinetosis_ros.models.frames import head_inputs_linear_map
-        from kinetosis_ros.models.parameters import SVCParams
+        from kinetosis_ros.models.parameters import IN1Params, SVCParams
         from kinetosis_ros.models.svc_linear import (hover_equilibrium_matrices,
+                                                     in1_conflict_model,
                                                      observable_conflict_model)
 
-        self.params = params or SVCParams()
+        if model not in MODELS:
+            raise InputError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
+        self.model = model
         self.ceti, self.unmodelled, self.duration_s = ceti, unmodelled, float(duration_s)
-        A, B = hover_equilibrium_matrices(self.params)
-        self.A_k, self.B_k, self.C_k = observable_conflict_model(A, B)
+        if model == "in1":
+            self.params = params or IN1Params()
+            m = in1_conflict_model(self.params)
+            self.A_k, self.B_k, self.C_k, self.K_g = m.A, m.B, m.C, m.K_g
+        else:
+            self.params = params or SVCParams()
+            A, B = hover_equilibrium_matrices(self.params)
+            self.A_k, self.B_k, self.C_k = observable_conflict_model(A, B)
+            self.K_g = None
         self.head_map = head_inputs_linear_map(self.params.g_mps2)
-        sev = self.params.severity
-        self.scale = sev.P * lag_gain(self.duration_s, sev.tau_I_s)
+
+    def description(self):
+        if self.model == "in1":
+            return ("IN1 linear surrogate: IN1 linearised about upright rest (central "
+                    "differences at its adapted fixed point, as the paper model's hover "
+                    "linearisation), gravity estimate closed through the loop, stationary "
+                    "Lyapunov covariance, exact Gaussian expectation of the Hill term, P = 85 %")
+        return ("hover-equilibrium linearisation of the 6-DOF SVC model, stationary "
+                "Lyapunov covariance, exact Gaussian expectation of the Hill term")
+
+    def input_rows(self, loop):
+        """(9, n): the kinetosis model's linear inputs from the loop state X: the paper's
+        ``[a_E, omega_E, g_E - (0, 0, -g)]``; IN1's ``[f_E - (0, 0, g), omega_E, dg]``
+        with IN1's gravity estimate ``dg = K_g int omega_E = K_g R F^-1 X`` (R: the rate rows)
+        and how much white noise that integral would see (``drift``, 0 when it is stationary)."""
+        states_and_derivatives = np.vstack([np.eye(N_PLANT, loop.n), loop.derivative_rows])
+        rows = self.head_map @ states_and_derivatives
+        if self.K_g is None:
+            return rows, 0.0
+        integral = np.linalg.solve(loop.F.T, rows[3:6].T).T            # R F^-1
+        rows[6:9] = self.K_g @ integral
+        drift = float(np.abs(self.K_g @ integral @ loop.G).max())
+        return rows, drift
+
+    def _schur_copies(self, m):
+        if getattr(self, "_copies", (None,))[0] != m:
+            self._copies = (m, scipy.linalg.schur(scipy.linalg.block_diag(*([self.A_k] * m))))
+        return self._copies[1]
+
+    def _velocity_covariance_over_exposure(self, F, P_inf):
+        """Covariance of the body velocities (Q, 3, 3) at the midpoints of Q cells of the
+        exposure, from rest (``P(t) = P_inf - e^{Ft} P_inf e^{F't}``: the velocities' slow
+        modes are far from stationary in 20 minutes), and the weights (Q,) of the cells in the
+        final score (the lag ``1/(tau_I s + 1)^2``: they sum to its step response at T)."""
+        T, q = self.duration_s, EXPOSURE_CELLS
+        h = T / q
+        step = scipy.linalg.expm(F * h)
+        rows = scipy.linalg.expm(F * (0.5 * h))[0:3]          # rows u v w of e^{F t_0}
+        out = np.empty((q, 3, 3))
+        for i in range(q):
+            out[i] = P_inf[0:3, 0:3] - rows @ P_inf @ rows.T
+            rows = rows @ step
+        tau = self.params.severity.tau_I_s
+        age = T - (np.arange(q) + 0.5) * h                     # time from the cell to the end
+        K = np.vectorize(lambda x: lag_gain(max(x, 0.0), tau))
+        return out, K(age + 0.5 * h) - K(age - 0.5 * h)
+
+    @staticmethod
+    def _transport_rows(loop, k):
+        """(9, n): the head specific-force input ``E (omega_b x e_k)`` (other inputs 0), the
+        part of the rigid-body term ``omega_b x V_b`` (:func:`~kinetosis_ros.models.frames.
+        specific_force_body`) that the body velocity component ``V_k`` multiplies."""
+        from kinetosis_ros.models.frames import E_FROM_FRD
+
+        e = np.zeros(3)
+        e[k] = 1.0
+        skew = np.array([[0.0, -e[2], e[1]], [e[2], 0.0, -e[0]], [-e[1], e[0], 0.0]])
+        out = np.zeros((9, loop.n))
+        out[0:3, 3:6] = E_FROM_FRD @ (-skew)                  # omega x e_k = -[e_k]x omega
+        return out
 
     def evaluate(self, design, loop=None):
-        """dict: ``stable``, ``max_real_pole_rad_s`` and, when stable, ``fmss`` (expected final
-        FMSS), ``conflict_rms_mps2`` (principal axes) and ``deflection_rms_pct`` (per control)."""
+        """dict: ``stable``, ``max_real_pole_rad_s`` and, when stable, ``fmss`` (the expected
+        final score: FMSS, or IN1's MSI % with ``model="in1"``), ``conflict_rms_mps2``
+        (principal axes) and ``deflection_rms_pct`` (per control)."""
         loop = loop or closed_loop(design, self.ceti, self.unmodelled)
         n, nk = loop.n, self.A_k.shape[0]
         body = slice(0, loop.n - loop.n_ceti)
@@ -297,23 +425,50 @@ class Surrogate:
         out = {"stable": max_real < 0, "max_real_pole_rad_s": max_real}
         if not out["stable"]:
             return out
-        states_and_derivatives = np.vstack([np.eye(N_PLANT, n), loop.derivative_rows])
-        Z = np.zeros((n + nk, n + nk))
-        Z[:n, :n] = loop.F
-        Z[n:, :n] = self.B_k @ self.head_map @ states_and_derivatives
-        Z[n:, n:] = self.A_k
-        G = np.vstack([loop.G, np.zeros((nk, loop.G.shape[1]))])
-        with warnings.catch_warnings():   # poles near the axis: scipy perturbs and says so
-            warnings.simplefilter("ignore", RuntimeWarning)
-            P = scipy.linalg.solve_continuous_lyapunov(Z, -G @ G.T)
-        sigma = self.C_k @ P[n:, n:] @ self.C_k.T
-        lam = np.linalg.eigvalsh(0.5 * (sigma + sigma.T))
+        rows, drift = self.input_rows(loop)
+        # copy 0: the linear inputs; copies 1-3: the transport term omega x V_b of the specific
+        # force per body velocity component (its gain V_k is slow: scaled in below)
+        drives = [rows] + [self._transport_rows(loop, k) for k in range(3)]
+        m = len(drives)
+        # Z = [[F, 0], [M, A_b]] is block triangular: one Lyapunov equation of the loop, one
+        # Sylvester and one Lyapunov equation of the kinetosis copies, on Schur forms (the
+        # copies' is computed once), instead of one equation of the whole
+        M = np.vstack([self.B_k @ drive for drive in drives])
+        schur_f = scipy.linalg.schur(loop.F)
+        P11 = _solve_sylvester_schur(schur_f, schur_f, -loop.G @ loop.G.T)
+        P21 = _solve_sylvester_schur(self._schur_copies(m), schur_f, -M @ P11)
+        Q22 = M @ P21.T
+        P22 = _solve_sylvester_schur(self._schur_copies(m), self._schur_copies(m),
+                                     -(Q22 + Q22.T))
+        P = np.block([[P11, P21.T], [P21, P22]])
+        C = scipy.linalg.block_diag(*([self.C_k] * m))
+        S = C @ P[n:, n:] @ C.T                                # (3m, 3m) conflict covariances
+        S0k = S[0:3, 3:].reshape(3, 3, 3)                      # [i, k, j]: E[y0_i y_k,j]
+        Skl = S[3:, 3:].reshape(3, 3, 3, 3)                    # [k, i, l, j]: E[y_k,i y_l,j]
         sev = self.params.severity
-        out["fmss"] = self.scale * expected_hill(lam, sev.b_mps2, sev.n)
+        P_V, weights = self._velocity_covariance_over_exposure(loop.F, P[:n, :n])
+        # the conflict given V is Gaussian; V's dominant direction by Gauss-Hermite, the
+        # others (an order of magnitude smaller) in expectation
+        lam_v, U = np.linalg.eigh(P_V)                         # ascending: (Q, 3), (Q, 3, 3)
+        z, wz = _HERMITE_1D
+        V = np.sqrt(np.clip(lam_v[:, -1], 0.0, None))[:, None, None] * z[None, :, None] \
+            * U[:, None, :, -1]                                # (Q, Z, 3)
+        rest = np.einsum("qkm,qm,qlm->qkl", U[..., :-1], np.clip(lam_v[:, :-1], 0.0, None),
+                         U[..., :-1])
+        cross = np.einsum("qzk,ikj->qzij", V, S0k)
+        sigma_v = (S[0:3, 0:3] + cross + cross.swapaxes(-1, -2)
+                   + np.einsum("qzk,qzl,kilj->qzij", V, V, Skl)
+                   + np.einsum("qkl,kilj->qij", rest, Skl)[:, None])
+        hill = expected_hill_batch(np.linalg.eigvalsh(sigma_v), sev.b_mps2, sev.n)  # (Q, Z)
+        out["fmss"] = float(sev.P * weights @ (hill @ wz))
+        sigma = S[0:3, 0:3] + np.einsum("kl,kilj->ij", P_V[-1], Skl)
+        lam = np.linalg.eigvalsh(0.5 * (sigma + sigma.T))
         out["conflict_rms_mps2"] = np.sqrt(np.clip(lam, 0.0, None))
         D = loop.deflection_rows
         out["deflection_rms_pct"] = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", D, P[:n, :n], D),
                                                     0.0, None))
+        if self.K_g is not None:
+            out["gravity_estimate_drift"] = drift
         return out
 
 
@@ -578,7 +733,8 @@ def build_evaluator(problem):
     decoupling = falb_wolovich(plant.A, plant.B)
     ceti = ceti_table(plant, problem.turbulence)
     presets = preset_designs(plant, decoupling)
-    surrogate = Surrogate(ceti, problem.unmodelled, duration_s=problem.duration_s)
+    surrogate = Surrogate(ceti, problem.unmodelled, duration_s=problem.duration_s,
+                          model=problem.model)
     reference = surrogate.evaluate(presets[RMS_REFERENCE])
     if not reference["stable"] and not math.isinf(problem.rms_factor):
         raise SynthesisError(
@@ -595,7 +751,24 @@ def build_evaluator(problem):
     return evaluator, presets, ceti
 
 
+def small_matrix_blas():
+    """Context: BLAS on one thread.  The search's matrices are at most ~100 x 100, where
+    threads only contend; on a loaded 2-core machine two BLAS threads made every evaluation
+    5-20x slower (measured)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:                     # a dependency; without it: the default threads
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
 def synthesize(problem, progress=None, stage=None):
+    """Run the synthesis (:func:`_synthesize`) with :func:`small_matrix_blas`."""
+    with small_matrix_blas():
+        return _synthesize(problem, progress, stage)
+
+
+def _synthesize(problem, progress=None, stage=None):
     """Run the synthesis; returns the JSON-ready document (see ``kinetosis synthesize``).
 
     ``progress(n)`` is called per optimiser generation and per simulated study second;
@@ -702,9 +875,19 @@ def axis_document(design, axis, unmodelled):
             "ads33_pass": m["ads33"]["all"]}
 
 
+def _per_seed_stats(values):
+    """mean, std (ddof 1) and the per-seed list of a (seeds,) array."""
+    values = np.asarray(values, float)
+    return (float(np.mean(values)), float(np.std(values, ddof=1)) if values.size > 1 else 0.0,
+            [float(v) for v in values])
+
+
 def confirm(problem, best, presets, ceti, surrogate, rms_limit_factor, progress=None):
     """Nonlinear study of the synthesised design and every stable preset on the same seeds;
-    constraints of all of them from the exact loop checks and the study's control rms."""
+    constraints of all of them from the exact loop checks and the study's control rms.
+
+    The objective is the paper model's final FMSS or, with ``problem.model == "in1"``, IN1's
+    final MSI (%) of the same study (both are reported either way for IN1 runs)."""
     designs = dict(presets)
     designs[SYNTHESISED] = best.design
     loops, mimo = {}, {}
@@ -712,9 +895,10 @@ def confirm(problem, best, presets, ceti, surrogate, rms_limit_factor, progress=
         loops[name] = loop_constraints(d, problem)
         mimo[name] = surrogate.evaluate(d)
     stable = [n for n in designs if mimo[n]["stable"]]
+    in1 = problem.model == "in1"
     run = simulate_fmss([designs[n] for n in stable], ceti, duration_s=problem.duration_s,
                         seeds=range(problem.seeds), dt_s=problem.dt_s,
-                        progress=progress, unmodelled=problem.unmodelled)
+                        progress=progress, unmodelled=problem.unmodelled, in1=in1)
     index = {n: i for i, n in enumerate(run.names)}
     rms = {n: run.rms["deflection_pct"][index[n]].mean(axis=0) for n in stable}
     ref = rms.get(RMS_REFERENCE)
@@ -723,44 +907,64 @@ def confirm(problem, best, presets, ceti, surrogate, rms_limit_factor, progress=
     rows = {n: constraint_rows(loops[n], mimo[n]["max_real_pole_rad_s"], rms.get(n), limit,
                                problem) for n in designs}
     fmss = {n: run.fmss_final[index[n]] for n in stable}
-    synth = fmss[SYNTHESISED]
+    msi = {n: run.msi_in1_final[index[n]] for n in stable} if in1 else {}
+    score = msi if in1 else fmss
+    synth = score[SYNTHESISED]
     presets_doc = {}
     for name in presets:
         entry = {"feasible": not violated(rows[name]), "violated": violated(rows[name]),
                  "fmss_final_mean": float(np.mean(fmss[name])) if name in fmss else None,
                  "fmss_final_per_seed": [float(v) for v in fmss[name]] if name in fmss else None,
-                 "fmss_surrogate": mimo[name].get("fmss"),
                  "controller": CONTROLLER_KIND[name]}
-        if name in fmss:
-            entry["synthesised_lower_on_every_seed"] = bool(np.all(synth < fmss[name]))
-            entry["reduction_pct_per_seed"] = [float(v) for v in 100.0 * (1.0 - synth / fmss[name])]
+        if in1:
+            entry["msi_in1_final_mean_pct"] = float(np.mean(msi[name])) if name in msi else None
+            entry["msi_in1_final_per_seed_pct"] = ([float(v) for v in msi[name]]
+                                                   if name in msi else None)
+            entry["msi_surrogate_pct"] = mimo[name].get("fmss")
+        else:
+            entry["fmss_surrogate"] = mimo[name].get("fmss")
+        if name in score:
+            entry["synthesised_lower_on_every_seed"] = bool(np.all(synth < score[name]))
+            entry["reduction_pct_per_seed"] = [float(v) for v in
+                                               100.0 * (1.0 - synth / score[name])]
         presets_doc[name] = entry
     s_rms = rms[SYNTHESISED]
     sur = best.surrogate
+    key, label = OBJECTIVES[problem.model]
+    mean, std, per_seed = _per_seed_stats(synth)
+    f_mean, f_std, f_per_seed = _per_seed_stats(fmss[SYNTHESISED])
+    surrogate_doc = {
+        "model": surrogate.description(),
+        "objective_final": sur["fmss"],
+        "relative_error_vs_nonlinear": sur["fmss"] / mean - 1.0,
+        "deflection_rms_pct": [float(v) for v in sur["deflection_rms_pct"]],
+        "study_deflection_rms_pct": [float(v) for v in s_rms],
+        "presets_relative_error_vs_nonlinear": {
+            n: mimo[n]["fmss"] / float(np.mean(score[n])) - 1.0 for n in presets if n in score},
+    }
+    surrogate_doc["msi_final_pct" if in1 else "fmss_final"] = sur["fmss"]
+    if in1:
+        surrogate_doc["gravity_estimate_drift"] = sur.get("gravity_estimate_drift")
     doc = {
         "feasible": not violated(rows[SYNTHESISED]),
         "problem": problem.to_dict(),
+        "objective": {"model": problem.model, "score": key, "label": label, "final_mean": mean,
+                      "final_std": std, "final_per_seed": per_seed},
         "design": {axis: axis_document(best.design, axis, problem.unmodelled) for axis in AXES},
         "constraints": rows[SYNTHESISED],
-        "fmss_final_mean": float(np.mean(synth)),
-        "fmss_final_std": float(np.std(synth, ddof=1)) if synth.size > 1 else 0.0,
-        "fmss_final_per_seed": [float(v) for v in synth],
-        "surrogate": {
-            "fmss_final": sur["fmss"],
-            "relative_error_vs_nonlinear": sur["fmss"] / float(np.mean(synth)) - 1.0,
-            "deflection_rms_pct": [float(v) for v in sur["deflection_rms_pct"]],
-            "study_deflection_rms_pct": [float(v) for v in s_rms],
-            "presets_relative_error_vs_nonlinear": {
-                n: mimo[n]["fmss"] / float(np.mean(fmss[n])) - 1.0 for n in presets if n in fmss},
-            "model": "hover-equilibrium linearisation of the 6-DOF SVC model, stationary "
-                     "Lyapunov covariance, exact Gaussian expectation of the Hill term",
-        },
-        "reduction_pct": {f"vs_{n}": (100.0 * (1.0 - float(np.mean(synth)) / float(np.mean(fmss[n])))
-                                      if n in fmss else None) for n in ("ads33", "new")},
+        "fmss_final_mean": f_mean,
+        "fmss_final_std": f_std,
+        "fmss_final_per_seed": f_per_seed,
+        "surrogate": surrogate_doc,
+        "reduction_pct": {f"vs_{n}": (100.0 * (1.0 - mean / float(np.mean(score[n])))
+                                      if n in score else None) for n in ("ads33", "new")},
         "presets": presets_doc,
         "rms_limit_pct": None if np.isinf(limit).all() else [float(v) for v in limit],
         "study_runtime_s": run.runtime_s,
     }
+    if in1:
+        doc.update(msi_in1_final_mean_pct=mean, msi_in1_final_std_pct=std,
+                   msi_in1_final_per_seed_pct=per_seed)
     over = [r for r in rows[SYNTHESISED] if r["name"].startswith("rms_") and not r["ok"]]
     doc["_rms_overshoot"] = float(np.max(s_rms / limit)) * 1.01 if over else 1.0
     return doc

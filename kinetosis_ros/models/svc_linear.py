@@ -54,22 +54,12 @@ def head_input_map(g):
 def jacobian_matrices(params=None, eps=1e-6):
     """A_MS (21x21), B_MS (21x9) by central differences of the nonlinear model at x=0, u=0."""
     params = params or SVCParams()
-    x0 = np.zeros((1, N_STATES))
-    u0 = np.zeros((1, 9))
 
     def f(x, u_head):
-        return rhs_numpy(x, u_head[:, 0:3], u_head[:, 3:6], u_head[:, 6:9], params)[0]
+        return rhs_numpy(x[None], u_head[None, 0:3], u_head[None, 3:6], u_head[None, 6:9],
+                         params)[0]
 
-    A = np.empty((N_STATES, N_STATES))
-    for j in range(N_STATES):
-        dx = np.zeros((1, N_STATES))
-        dx[0, j] = eps
-        A[:, j] = (f(x0 + dx, u0) - f(x0 - dx, u0)) / (2 * eps)
-    B_head = np.empty((N_STATES, 9))
-    for j in range(9):
-        du = np.zeros((1, 9))
-        du[0, j] = eps
-        B_head[:, j] = (f(x0, u0 + du) - f(x0, u0 - du)) / (2 * eps)
+    A, B_head = central_jacobians(f, np.zeros(N_STATES), np.zeros(9), eps)
     return A, B_head @ head_input_map(params.g_mps2)
 
 
@@ -138,19 +128,85 @@ def hover_equilibrium_matrices(params=None, eps=1e-4):
     def f(x, u):
         return rhs_numpy(x[None], u[None, 0:3], u[None, 3:6], u[None, 6:9], p)[0]
 
+    return central_jacobians(f, x0, u0, eps)
+
+
+def central_jacobians(f, x0, u0, eps):
+    """``(df/dx, df/du)`` at ``(x0, u0)`` by central differences of ``f(x, u)`` (exact up to
+    rounding for the SVC models, whose right-hand sides are at most quadratic)."""
     A = np.column_stack([(f(x0 + eps * e, u0) - f(x0 - eps * e, u0)) / (2 * eps)
-                         for e in np.eye(N_STATES)])
+                         for e in np.eye(x0.size)])
     B = np.column_stack([(f(x0, u0 + eps * e) - f(x0, u0 - eps * e)) / (2 * eps)
-                         for e in np.eye(9)])
+                         for e in np.eye(u0.size)])
     return A, B
 
 
-def observable_conflict_model(A, B, tol=1e-9):
+def in1_rest_matrices(params=None, eps=1e-4):
+    """A (21x21), B (21x6) of IN1 (:mod:`~kinetosis_ros.models.svc_in1`) linearised about
+    upright rest, exactly as :func:`hover_equilibrium_matrices` linearises the paper's model:
+    central differences of IN1's right-hand side at its adapted fixed point
+    (:func:`~kinetosis_ros.models.svc_in1.equilibrium_state` for ``f = (0, 0, g)``,
+    ``omega = 0``), inputs ``(f_E - (0, 0, g), omega_E)`` (perturbation specific force and
+    rate in the head frame E)."""
+    from kinetosis_ros.models.parameters import IN1Params
+    from kinetosis_ros.models.svc_in1 import equilibrium_state, rhs_numpy as in1_rhs
+
+    p = params or IN1Params()
+    u0 = np.array([0.0, 0.0, p.g_mps2, 0.0, 0.0, 0.0])
+    x0 = equilibrium_state(u0[0:3], u0[3:6], p)
+
+    def f(x, u):
+        return in1_rhs(x[None], u[None, 0:3], u[None, 3:6], p)[0]
+
+    return central_jacobians(f, x0, u0, eps)
+
+
+@dataclass(frozen=True)
+class IN1ConflictModel:
+    """IN1 at rest for covariance analyses: the conflict ``dv = v - v_hat`` of the observable
+    part of its linearisation with the gravity estimate taken out as an input.
+
+    IN1's gravity estimate integrates the rates (``g' = -omega x g``: to first order
+    ``dg' = K_g omega``); as a state it is a neutral mode.  In a stable closed loop it equals
+    a static map of the loop states (the attitude, to first order), which is how a covariance
+    analysis closes it (:meth:`kinetosis_ros.flight.synthesis.Surrogate.evaluate`).
+
+    ``A`` (n x n), ``B`` (n x 9) for the inputs ``[f_E - (0, 0, g), omega_E, dg]`` (the same
+    layout as the paper model's ``[a_E, omega_E, g_E - (0, 0, -g)]``), ``C`` (3 x n), ``K_g``
+    (3 x 3).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    K_g: np.ndarray
+
+
+def in1_conflict_model(params=None):
+    """:class:`IN1ConflictModel` from :func:`in1_rest_matrices`."""
+    from kinetosis_ros.models.svc_in1 import STATE_SLICES as IN1_SLICES
+
+    A, B = in1_rest_matrices(params)
+    g = IN1_SLICES["g"]
+    rest = np.r_[0:g.start, g.stop:A.shape[0]]
+    if np.abs(A[g]).max() > 1e-9 or np.abs(B[g, 0:3]).max() > 1e-9:
+        raise AssertionError("IN1's gravity estimate is not a pure integrator of the rates")
+    A_r = A[np.ix_(rest, rest)]
+    B_r = np.hstack([B[rest], A[rest][:, g]])           # [df, omega] and dg as inputs
+    C = np.zeros((3, rest.size))
+    C[:, IN1_SLICES["v"]] = np.eye(3)
+    C[:, IN1_SLICES["v_hat"]] = -np.eye(3)
+    A_o, B_o, C_o = observable_conflict_model(A_r, B_r, C=C)
+    return IN1ConflictModel(A=A_o, B=B_o, C=C_o, K_g=B[g, 3:6].copy())
+
+
+def observable_conflict_model(A, B, tol=1e-9, C=None):
     """The part of ``(A, B, C = conflict)`` the conflict sees: ``(A_o, B_o, C_o)`` on an
     orthonormal basis of the observable subspace.  At the hover equilibrium the integrated
     deviations have neutral modes that the rates drive but the conflict never sees; dropping
-    them leaves a stable model whose stationary covariance exists."""
-    C = output_matrix()
+    them leaves a stable model whose stationary covariance exists.  ``C`` defaults to the
+    paper model's conflict rows (:func:`output_matrix`)."""
+    C = output_matrix() if C is None else C
     basis = np.zeros((0, A.shape[0]))
     rows = C
     while rows.shape[0]:              # block Krylov on A^T, orthonormalised (Arnoldi)
