@@ -15,9 +15,9 @@ band is 0.1-0.5 Hz).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from kinetosis_ros.errors import InputError
+from kinetosis_ros.models import filters
 
 
 @dataclass(frozen=True)
@@ -49,15 +49,23 @@ class WfWeighting:
 
     def magnitude(self, freq_hz):
         """|W_f(j 2 pi f)| at the frequencies ``freq_hz``."""
+        from scipy import signal
+
         zeros, poles, gain = self.zpk()
         _, h = signal.freqs_zpk(zeros, poles, gain, worN=2 * np.pi * np.atleast_1d(freq_hz))
         return np.abs(h)
 
     def sos(self, fs_hz):
-        """Discrete second-order sections for sample rate ``fs_hz``."""
+        """Discrete second-order sections for sample rate ``fs_hz`` (designed once, then read
+        from the design cache: :func:`kinetosis_ros.models.filters.design`)."""
+        return filters.design("iso2631_wf_sos", WfWeighting._sos_design, self, float(fs_hz))[0]
+
+    def _sos_design(self, fs_hz):
+        from scipy import signal
+
         zeros, poles, gain = self.zpk()
         zd, pd, kd = signal.bilinear_zpk(zeros, poles, gain, fs_hz)
-        return signal.zpk2sos(zd, pd, kd)
+        return (signal.zpk2sos(zd, pd, kd),)
 
 
 def _quadratic_roots(omega, Q):
@@ -83,7 +91,7 @@ def weighted_acceleration(a_z, fs_hz, weighting=None, zi=None):
     a = np.asarray(a_z, dtype=float)
     if zi is None:
         zi = np.zeros((sos.shape[0],) + a.shape[:-1] + (2,))
-    return signal.sosfilt(sos, a, axis=-1, zi=zi)
+    return filters.sosfilt(sos, a, zi)
 
 
 @dataclass
@@ -132,7 +140,7 @@ class MsdvAccumulator:
             raise InputError("vertical acceleration chunk has non-finite samples")
         if self._zi is None:
             self._zi = np.zeros((self._sos.shape[0],) + a.shape[:-1] + (2,))
-        a_w, self._zi = signal.sosfilt(self._sos, a, axis=-1, zi=self._zi)
+        a_w, self._zi = filters.sosfilt(self._sos, a, self._zi)
         self._sum_sq = self._sum_sq + np.sum(a_w**2, axis=-1)
         self._n += a.shape[-1]
         return self

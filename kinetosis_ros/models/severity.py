@@ -9,11 +9,9 @@ The lag is discretised exactly for inputs that are linear between samples (first
 so the result does not depend on the sample rate beyond the input's own interpolation error.
 """
 from dataclasses import dataclass
-from functools import lru_cache
-
 import numpy as np
-from scipy import signal
 
+from kinetosis_ros.models import filters
 from kinetosis_ros.models.parameters import SeverityParams
 
 
@@ -23,9 +21,15 @@ def hill(conflict_norm, b, n):
     return ratio / (1.0 + ratio)
 
 
-@lru_cache(maxsize=64)
 def lag_filter(tau_I_s, dt_s):
-    """Discrete (b, a) of ``1/(tau_I s + 1)^2`` with first-order hold on the input."""
+    """Discrete (b, a) of ``1/(tau_I s + 1)^2`` with first-order hold on the input (designed
+    once, then read from the design cache: :func:`kinetosis_ros.models.filters.design`)."""
+    return filters.design("severity_lag", _lag_design, float(tau_I_s), float(dt_s))
+
+
+def _lag_design(tau_I_s, dt_s):
+    from scipy import signal
+
     num, den = [1.0], np.polymul([tau_I_s, 1.0], [tau_I_s, 1.0])
     b, a, _ = signal.cont2discrete((num, den), dt_s, method="foh")
     return np.ravel(b), np.ravel(a)
@@ -73,5 +77,5 @@ def severity_from_norm(conflict_norm, dt_s, params=None, state=None):
         zi = np.zeros(drive.shape[:-1] + (len(a) - 1,))
     else:
         zi = state.zi
-    score, zf = signal.lfilter(b, a, drive, axis=-1, zi=zi)
+    score, zf = filters.lfilter(b, a, drive, zi)
     return score, LagState(zf)

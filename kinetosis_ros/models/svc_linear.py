@@ -19,12 +19,10 @@ p q r (FRD, rad/s)]``; state order (Eq. 14): ``v, v_hat, xi1, xi2, z, da_I, dv_I
 head frame).
 """
 from dataclasses import dataclass
-from functools import lru_cache
-
 import numpy as np
-from scipy import signal
 
 from kinetosis_ros.errors import InputError
+from kinetosis_ros.models import filters as filter_designs
 from kinetosis_ros.models.frames import E_FROM_FRD, HeadInputs
 from kinetosis_ros.models.jit import njit, numba, numba_wanted
 from kinetosis_ros.models.parameters import SVCParams
@@ -306,16 +304,34 @@ def new_drbs_rad_s(params=None):
 # Linear FMSS: the linear conflict through the same Hill + lag.
 # --------------------------------------------------------------------------------------------
 
-@lru_cache(maxsize=64)
 def axis_filters(params, dt):
-    """Discrete (b, a) per head axis of ``s / (tau_i D_i(s))``, first-order hold."""
-    filters = []
+    """Discrete (b, a) per head axis of ``s / (tau_i D_i(s))``, first-order hold (designed
+    once, then read from the design cache: :func:`kinetosis_ros.models.filters.design`)."""
+    flat = filter_designs.design("svc_linear_axes", _axis_design, params, float(dt))
+    return tuple((flat[2 * i], flat[2 * i + 1]) for i in range(len(flat) // 2))
+
+
+def _axis_design(params, dt):
+    from scipy import signal
+
+    parts = []
     for tau in params.tau_s:
         num = [1.0 / tau, 0.0]
         den = [1.0, 1.0 / tau + params.K_ac, params.K_vc / tau]
         b, a, _ = signal.cont2discrete((num, den), dt, method="foh")
-        filters.append((np.ravel(b), np.ravel(a)))
-    return tuple(filters)
+        parts += [np.ravel(b), np.ravel(a)]
+    return parts
+
+
+def _axis_filters_zi(params, dt):
+    """``scipy.signal.lfilter_zi`` of each axis filter (the steady state for a unit step)."""
+    return filter_designs.design("svc_linear_axes_zi", _axis_zi_design, params, float(dt))
+
+
+def _axis_zi_design(params, dt):
+    from scipy import signal
+
+    return [signal.lfilter_zi(b, a) for b, a in axis_filters(params, dt)]
 
 
 def linear_drive_head(a_body, euler_body, params):
@@ -412,7 +428,8 @@ class LinearSVC:
         filters = axis_filters(self.params, dt)
         if state is None:
             zi = np.stack(
-                [signal.lfilter_zi(b, a) * drive[..., 0, i, None] for i, (b, a) in enumerate(filters)],
+                [zi_i * drive[..., 0, i, None]
+                 for i, zi_i in enumerate(_axis_filters_zi(self.params, dt))],
                 axis=-2,
             )
             lag = None
@@ -420,6 +437,8 @@ class LinearSVC:
             zi, lag = state.zi, state.lag
         conflict = np.empty_like(drive)
         zf = np.empty_like(zi)
+        from scipy import signal   # the numpy path: scipy's own filter
+
         for i, (b, a) in enumerate(filters):
             conflict[..., i], zf[..., i, :] = signal.lfilter(b, a, drive[..., i], axis=-1, zi=zi[..., i, :])
         fmss, lag = severity_score(conflict, dt, self.params.severity, lag)
@@ -441,8 +460,8 @@ class LinearSVC:
         a2, e2 = a.reshape(-1, T, 3), e.reshape(-1, T, 3)
         if state is None:
             d0 = linear_drive_head(a2[:, 0], e2[:, 0], p)   # adapted to the first sample
-            zi = np.stack([signal.lfilter_zi(b, aa)[None] * d0[:, i, None]
-                           for i, (b, aa) in enumerate(filters)], axis=1)
+            zi = np.stack([zi_i[None] * d0[:, i, None]
+                           for i, zi_i in enumerate(_axis_filters_zi(p, dt))], axis=1)
             lag = np.zeros((a2.shape[0], 2))                 # severity starts at rest
         else:
             zi = np.array(state.zi, dtype=float).reshape(-1, 3, 2)
