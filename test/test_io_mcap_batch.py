@@ -213,3 +213,62 @@ def test_frame_ids_of_a_batch_equal_the_deserialised_headers():
     assert [frames[k] for k in which] == [store.deserialize_cdr(r, rm.IMU).header.frame_id
                                           for r in raws]
     assert len(frames) == 4
+
+
+def _rosbags_topics(path):
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([Path(path)]) as reader:
+        out = {}
+        for c in reader.connections:
+            msgtype, count = out.get(c.topic, (c.msgtype, 0))
+            out[c.topic] = (msgtype, count + c.msgcount)
+        return out
+
+
+@pytest.mark.parametrize("which", ["imu", "demo"])
+def test_open_bag_reads_topics_and_counts_from_the_summary_as_rosbags_does(imu_bag, which):
+    """The fast open (no rosbags) gives rosbags' topics, types and counts, for a bag
+    directory and a bare .mcap file."""
+    from kinetosis_ros.io.mcap_records import read_summary
+
+    bag = imu_bag if which == "imu" else Path(__file__).parents[1] / "bags" / \
+        "graph_new_seed1_lockstep_60s"
+    for path in (bag, _mcap_file(bag)):
+        expected = _rosbags_topics(path)
+        with open_bag(path) as reader:
+            assert {t: (i.msgtype, i.count) for t, i in reader.topics.items()} == expected
+            assert reader._backend.summary_counts == {t: c for t, (_, c) in expected.items()}
+    summary = read_summary(_mcap_file(bag))
+    assert sum(summary.channel_counts.values()) == sum(c for _, c in expected.values())
+
+
+def test_summary_of_a_cut_or_damaged_file_is_none_and_the_bag_opens_as_before(imu_bag,
+                                                                              tmp_path):
+    from kinetosis_ros.io.mcap_records import read_summary
+
+    data = _mcap_file(imu_bag).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:-40])
+    assert read_summary(cut) is None
+    for at in (-1, -28 + 3):   # the closing magic; the footer's summary offset
+        flipped = bytearray(data)
+        flipped[at] ^= 0x10
+        bad = tmp_path / "flipped.mcap"
+        bad.write_bytes(bytes(flipped))
+        assert read_summary(bad) is None, at
+    with open_bag(cut) as reader:   # the robust path: streamed, labelled
+        assert any("streaming" in n for n in reader.notes)
+
+
+def test_fleet_hands_out_the_largest_bags_first_and_answers_in_input_order(tmp_path):
+    from kinetosis_ros.cli.score import _in_input_order, largest_first
+
+    sizes = {"a": 10, "b": 300, "c": 20, "d": 300}
+    paths = []
+    for name, size in sizes.items():
+        (tmp_path / name).write_bytes(b"x" * size)
+        paths.append(str(tmp_path / name))
+    order = largest_first(paths + [str(tmp_path / "missing")])
+    assert order == [1, 3, 2, 0, 4]
+    assert _in_input_order(order, [paths[i] if i < 4 else "m" for i in order]) == paths + ["m"]

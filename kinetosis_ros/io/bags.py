@@ -178,6 +178,11 @@ class _McapBackend:
         self.labels = []
         self.notes = []
 
+    def close(self):
+        close = getattr(self._deserializer, "close", None)
+        if close is not None:
+            close()
+
     def scan_topics(self):
         """One pass over the files: topics, types and counts (when there is no summary)."""
         counts = {}
@@ -237,7 +242,7 @@ class _McapBackend:
         try:
             if self._deserializer is not None:
                 return self._deserializer(raw, msgtype)
-            return self.typestore.deserialize_cdr(raw, msgtype)
+            return (self.typestore or default_typestore()).deserialize_cdr(raw, msgtype)
         except Exception as exc:
             raise InputError(f"cannot deserialise a {msgtype} message: {exc}") from None
 
@@ -316,7 +321,6 @@ def open_bag(path, typestore=None):
     :attr:`BagReader.partial_reasons` then say where and why (the callers label their results).
     """
     path = Path(path)
-    typestore = typestore or default_typestore()
     if not path.exists():
         raise InputError(f"{path}: no such bag (file or directory)")
     _check_readable(path)
@@ -334,12 +338,82 @@ def open_bag(path, typestore=None):
     if open_path.is_dir() and not has_metadata:
         first_error = "no metadata.yaml"   # killed recorder: only the MCAP stream is there
     else:
-        reader, first_error = _open_any_reader(open_path, typestore)
+        fast = _summary_bag(path, open_path, mcaps, typestore, labels)
+        if fast is not None:
+            try:
+                yield fast
+            finally:
+                fast._backend.close()
+            return
+        reader, first_error = _open_any_reader(open_path, typestore or default_typestore())
     try:
-        yield _bag_reader(path, reader, mcaps, typestore, first_error, labels)
+        yield _bag_reader(path, reader, mcaps, typestore or default_typestore(), first_error,
+                          labels)
     finally:
         if reader is not None:
             reader.close()
+
+
+def _summary_bag(path, open_path, mcaps, typestore, labels):
+    """A complete MCAP bag read without rosbags: topics, types and counts from the files'
+    summary sections (:func:`~kinetosis_ros.io.mcap_records.read_summary`), the messages by
+    the one record reader.  None when any file has no summary that checks out (killed
+    recorder, cut copy, damage) or the rosbag2 metadata is not an MCAP bag's: the caller then
+    opens it with rosbags as before.  rosbags is imported only if a message needs its generic
+    deserialiser (types other than the batch-decoded Imu)."""
+    from kinetosis_ros.io.mcap_records import read_summary
+
+    if not mcaps or (open_path.is_dir() and not _is_mcap_metadata(open_path)):
+        return None
+    summaries = [read_summary(f) for f in mcaps]
+    if any(s is None for s in summaries):
+        return None
+    topics = {}
+    for summary in summaries:
+        for cid, channel in summary.channels.items():
+            schema = summary.schemas.get(channel.schema_id)
+            if schema is None or channel.message_encoding != "cdr":
+                return None   # not a ROS 2 bag of this reader's kind: rosbags decides
+            info = topics.setdefault(channel.topic, TopicInfo(channel.topic, schema.name, 0))
+            if info.msgtype != schema.name:
+                return None
+            info.count += summary.channel_counts.get(cid, 0)
+    counts = {t: i.count for t, i in topics.items()}
+    backend = _McapBackend(mcaps, typestore, counts, deserializer=_LazyAnyReader(open_path,
+                                                                                typestore))
+    return BagReader(path, topics, True, _backend=backend, _labels=labels)
+
+
+def _is_mcap_metadata(directory):
+    import yaml
+
+    try:
+        doc = yaml.safe_load((directory / "metadata.yaml").read_text(encoding="utf-8"))
+        info = doc["rosbag2_bagfile_information"]
+        return info.get("storage_identifier") == "mcap" and not info.get("compression_mode")
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return False
+
+
+class _LazyAnyReader:
+    """rosbags' deserialiser for a bag, opened on the first message that needs it (it reads
+    the message definitions embedded in the bag, as when rosbags opened the bag itself)."""
+
+    def __init__(self, path, typestore):
+        self.path, self.typestore, self.reader = path, typestore, None
+
+    def __call__(self, raw, msgtype):
+        if self.reader is None:
+            reader, error = _open_any_reader(self.path, self.typestore or default_typestore())
+            if reader is None:
+                raise InputError(f"{self.path}: cannot open for deserialising: {error}")
+            self.reader = reader
+        return self.reader.deserialize(raw, msgtype)
+
+    def close(self):
+        if self.reader is not None:
+            self.reader.close()
+            self.reader = None
 
 
 def _open_any_reader(path, typestore):

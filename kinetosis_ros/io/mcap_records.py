@@ -211,6 +211,17 @@ class _Cursor:
 
 
 def _decompressor(compression):
+    """``f(data, size) -> bytes`` for a chunk compression (looked up once per name)."""
+    found = _DECOMPRESSORS.get(compression)
+    if found is None:
+        found = _DECOMPRESSORS[compression] = _find_decompressor(compression)
+    return found
+
+
+_DECOMPRESSORS = {}
+
+
+def _find_decompressor(compression):
     if compression == "":
         return lambda data, size: data
     if compression == "zstd":
@@ -384,8 +395,11 @@ class Scan:
         from kinetosis_ros.io.mcap_batch import chunk_messages
 
         ids = table.channels[lo:hi]
-        known = np.isin(ids, np.fromiter(self.channels, np.int64, len(self.channels)))
-        bad = np.flatnonzero(~known)
+        known = np.zeros(max(self.channels, default=0) + 1, bool)   # lookup by channel id
+        known[list(self.channels)] = True
+        ok = ids < known.size
+        ok[ok] = known[ids[ok]]
+        bad = np.flatnonzero(~ok)
         cut = int(bad[0]) if bad.size else hi - lo
         wanted = [c for c in self.channels.values() if topics is None or c.topic in topics]
         if cut and wanted:
@@ -400,20 +414,8 @@ class Scan:
 
     def _one(self, op, content, offset):
         """A record other than a message: schemas and channels are kept, the rest checked."""
-        if op == OP_SCHEMA:
-            c = _Cursor(content)
-            sid = c.u16("schema id")
-            name, encoding = c.string("schema name"), c.string("schema encoding")
-            self.schemas[sid] = Schema(sid, name, encoding, c.raw(c.u32("schema data"),
-                                                                   "schema data"))
-        elif op == OP_CHANNEL:
-            c = _Cursor(content)
-            cid, sid = c.u16("channel id"), c.u16("channel schema id")
-            topic, encoding = c.string("channel topic"), c.string("channel encoding")
-            meta = c.string_map("channel metadata")
-            if sid and sid not in self.schemas:
-                raise Damage(f"channel {topic!r} near byte {offset} names unknown schema {sid}")
-            self.channels[cid] = Channel(cid, sid, topic, encoding, meta)
+        if op in (OP_SCHEMA, OP_CHANNEL):
+            _definition(op, content, offset, self.schemas, self.channels)
         elif op == OP_METADATA:
             c = _Cursor(content)
             name = c.string("metadata name")
@@ -431,6 +433,22 @@ class Scan:
     def msgtype(self, channel):
         schema = self.schemas.get(channel.schema_id)
         return schema.name if schema is not None else None
+
+
+def _definition(op, content, offset, schemas, channels):
+    """Decode a Schema or Channel record into ``schemas``/``channels`` (by id)."""
+    c = _Cursor(content)
+    if op == OP_SCHEMA:
+        sid = c.u16("schema id")
+        name, encoding = c.string("schema name"), c.string("schema encoding")
+        schemas[sid] = Schema(sid, name, encoding, c.raw(c.u32("schema data"), "schema data"))
+        return
+    cid, sid = c.u16("channel id"), c.u16("channel schema id")
+    topic, encoding = c.string("channel topic"), c.string("channel encoding")
+    meta = c.string_map("channel metadata")
+    if sid and sid not in schemas:
+        raise Damage(f"channel {topic!r} near byte {offset} names unknown schema {sid}")
+    channels[cid] = Channel(cid, sid, topic, encoding, meta)
 
 
 def _next_record(view, pos, end):
@@ -474,3 +492,84 @@ def describe_content(head):
     if all(ch.isprintable() or ch.isspace() for ch in text):
         return f"it is a text file starting {text[:24]!r}"
     return f"it starts with the bytes {head[:8].hex(' ')}"
+
+
+# --------------------------------------------------------------------------------------------
+# the summary section: topics and counts without reading the data
+# --------------------------------------------------------------------------------------------
+OP_STATISTICS = 0x0B
+_FOOTER_BYTES = 1 + 8 + 20   # opcode, length, summary_start u64, summary_offset_start u64, crc u32
+_STATISTICS_HEAD = struct.Struct("<QHIIIIQQ")
+
+
+@dataclass
+class Summary:
+    """What an MCAP file's summary section says: schemas and channels by id, messages per
+    channel (the Statistics record)."""
+
+    schemas: dict
+    channels: dict
+    channel_counts: dict
+
+
+def read_summary(path):
+    """The :class:`Summary` of a complete MCAP file, or None when it has none that checks out.
+
+    The footer's summary offset, every record length and (when the writer stored one) the
+    summary CRC-32 are checked; a file without a footer (killed recorder, cut copy), with a
+    damaged summary or without a Statistics record gives None, and the caller reads the data
+    section instead.  Costs two small reads at the end of the file, whatever its size."""
+    try:
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size < len(MAGIC) * 2 + _FOOTER_BYTES:
+                return None
+            f.seek(size - len(MAGIC) - _FOOTER_BYTES)
+            tail = f.read()
+            if tail[-len(MAGIC):] != MAGIC or tail[0] != OP_FOOTER:
+                return None
+            length, start, offset_start, crc = struct.unpack_from("<QQQI", tail, 1)
+            footer_at = size - len(MAGIC) - _FOOTER_BYTES
+            if length != 20 or start == 0 or not len(MAGIC) <= start <= footer_at:
+                return None
+            f.seek(start)
+            section = f.read(footer_at - start)
+    except OSError:
+        return None
+    if crc and zlib.crc32(tail[:1 + 8 + 16], zlib.crc32(section)) != crc:
+        return None
+    end = (offset_start - start) if offset_start else len(section)
+    if not 0 <= end <= len(section):
+        return None
+    return _summary_records(memoryview(section), end)
+
+
+def _summary_records(view, end):
+    """Schemas, channels and the Statistics counts of a summary section (None when damaged)."""
+    schemas, channels, counts, pos = {}, {}, None, 0
+    try:
+        while pos < end:
+            op, content, next_pos = _next_record(view, pos, end)
+            if op in (OP_SCHEMA, OP_CHANNEL):
+                _definition(op, content, pos, schemas, channels)
+            elif op == OP_STATISTICS:
+                counts = _channel_counts(content)
+            pos = next_pos
+    except Damage:
+        return None
+    if counts is None or set(counts) - set(channels):
+        return None
+    return Summary(schemas, channels, counts)
+
+
+def _channel_counts(content):
+    c = _Cursor(content)
+    c.unpack(_STATISTICS_HEAD, "statistics")
+    size = c.u32("channel message counts")
+    if size % 10 or c.pos + size != len(content):
+        raise Damage("statistics record has an inconsistent length")
+    counts = {}
+    while c.pos < len(content):
+        channel = c.u16("channel id")
+        counts[channel] = c.u64("channel message count")
+    return counts
