@@ -66,3 +66,46 @@ def test_scheduler_unreachable_is_bad_input(fleet, capsys):
     code = main(["score", str(fleet), "--recursive", "--scheduler", "tcp://127.0.0.1:9",
                  "--scheduler-timeout", "1"])
     assert code == 2 and "cannot reach the Dask scheduler" in capsys.readouterr().err
+
+
+ROOMY_PROBE = r"""
+import resource, sys
+from kinetosis_ros.io.scoring import score_bag
+from kinetosis_ros.processes import roomy_malloc
+score_bag(sys.argv[1])  # warm: imports, kernels
+def faults(roomy):
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    if roomy:
+        with roomy_malloc():
+            summary = score_bag(sys.argv[1]).summary
+    else:
+        summary = score_bag(sys.argv[1]).summary
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before, summary["fmss_final"]
+plain, fmss_plain = faults(False)
+roomy, fmss_roomy = faults(True)
+again, _ = faults(False)
+print(plain, roomy, again, fmss_plain == fmss_roomy)
+"""
+
+
+def test_fleet_task_keeps_malloc_roomy_on_a_trimming_worker(tmp_path):
+    """A Dask worker's MALLOC_TRIM_THRESHOLD_ makes every batch array a fresh mapping; the
+    fleet task lifts it while it scores (far fewer page faults, same result) and restores
+    it afterwards."""
+    import os
+    import platform
+    import subprocess
+    import sys
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("mallopt thresholds are glibc's")
+    bag = tmp_path / "bag"
+    write_imu_bag(bag, 300, 100.0, SineMotion(pitch_amp_rad=0.05))
+    run = subprocess.run([sys.executable, "-c", ROOMY_PROBE, str(bag)], capture_output=True,
+                         text=True, timeout=300,
+                         env=dict(os.environ, MALLOC_TRIM_THRESHOLD_="65536"))
+    assert run.returncode == 0, run.stderr
+    plain, roomy, again, same = run.stdout.split()
+    assert same == "True"
+    assert int(roomy) * 3 < int(plain), run.stdout
+    assert int(again) * 3 > int(plain), run.stdout   # the worker's own setting is back

@@ -89,9 +89,11 @@ def _options(args):
 
 
 def _cabin(path):
+    if not path:
+        return None  # the cabin module pulls in the streaming models: only when asked for
     from kinetosis_ros.io.cabin import load_cabin
 
-    return load_cabin(path) if path else None
+    return load_cabin(path)
 
 
 def run(args):
@@ -307,13 +309,15 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
 
     Parallel across local processes (``jobs``, default one per core), or on the Dask cluster
     at ``scheduler`` (``dask.distributed``; each bag is one task, scored where it runs).
-    ``row`` is the per-bag function (default ``io.scoring.summary_row``).
+    ``row`` is the per-bag function (default ``io.scoring.summary_row``).  The bags are handed
+    out largest first, so that no worker is left scoring a long flight alone at the end.
     """
     from kinetosis_ros.io.scoring import summary_row
 
     summary_row = row or summary_row
 
     bags = [str(b) for b in bags]
+    order = largest_first(bags)
     if scheduler:
         try:
             from dask.distributed import Client
@@ -325,8 +329,11 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
         except OSError as exc:
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         with client:
-            futures = client.map(summary_row, bags, options=options, pure=False)
-            return client.gather(futures)
+            # Earlier submissions run first (higher priority): the largest bags lead.
+            futures = [client.submit(summary_row, bags[i], options=options, pure=False,
+                                     priority=len(order) - rank)
+                       for rank, i in enumerate(order)]
+            return _in_input_order(order, client.gather(futures))
     import os
     from concurrent.futures import ProcessPoolExecutor
 
@@ -335,9 +342,34 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
     jobs = jobs or os.cpu_count() or 1
     if jobs == 1 or len(bags) == 1:
         return [summary_row(b, options) for b in progress(bags, desc="bags")]
+    # The workers are forked from this process: what it has imported, they need not.
+    from kinetosis_ros.models import pipeline  # noqa: F401 - numpy, numba and the models
+
     with ProcessPoolExecutor(max_workers=min(jobs, len(bags))) as pool:
-        return list(progress(pool.map(summary_row, bags, [options] * len(bags)),
-                             total=len(bags), desc="bags"))
+        rows = list(progress(pool.map(summary_row, [bags[i] for i in order],
+                                      [options] * len(bags)), total=len(bags), desc="bags"))
+    return _in_input_order(order, rows)
+
+
+def largest_first(paths):
+    """Indices of ``paths`` by decreasing size on disk (a bag directory: its files)."""
+    def size(path):
+        path = Path(path)
+        try:
+            if path.is_dir():
+                return sum(f.stat().st_size for f in path.iterdir() if f.is_file())
+            return path.stat().st_size
+        except OSError:
+            return 0   # unreadable: scored (and reported) like any other
+    sizes = [size(p) for p in paths]
+    return sorted(range(len(paths)), key=lambda i: (-sizes[i], i))
+
+
+def _in_input_order(order, rows):
+    out = [None] * len(order)
+    for i, r in zip(order, rows):
+        out[i] = r
+    return out
 
 
 def print_table(rows, models):

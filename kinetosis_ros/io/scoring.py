@@ -445,8 +445,11 @@ def summary_row(path, options: ScoreOptions = ScoreOptions()):
     A fleet scores every readable bag: whatever goes wrong with one bag -- bad input, an
     unreadable file, even a bug -- becomes its row's ``error``, never the fleet's end.
     """
+    from kinetosis_ros.processes import roomy_malloc
+
     try:
-        return score_bag(path, options).summary
+        with roomy_malloc():
+            return score_bag(path, options).summary
     except InputError as exc:
         return {"bag": str(path), "error": str(exc)}
     except OSError as exc:
@@ -463,8 +466,11 @@ def display_row(path, options: ScoreOptions = ScoreOptions()):
     """:func:`summary_row` plus ``"display"``: the series envelopes for a fleet HTML page."""
     from dataclasses import replace
 
+    from kinetosis_ros.processes import roomy_malloc
+
     try:
-        result = score_bag(path, replace(options, display_bins=FLEET_DISPLAY_BINS))
+        with roomy_malloc():
+            result = score_bag(path, replace(options, display_bins=FLEET_DISPLAY_BINS))
     except InputError as exc:
         return {"bag": str(path), "error": str(exc)}
     return {**result.summary, "display": result.envelope}
