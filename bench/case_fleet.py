@@ -52,12 +52,13 @@ def fleet_dir(n_bags=N_BAGS, duration_s=DURATION_S):
     return root
 
 
-def score_fleet(root, jobs=None, scheduler=None):
+def score_fleet(root, jobs=None, scheduler=None, details=None):
     """``kinetosis score ROOT --recursive --json`` with ``--jobs`` or ``--scheduler``."""
     argv = [sys.executable, "-m", "kinetosis_ros.cli.main", "score", str(root), "--recursive",
             "--json"]
     argv += ["--jobs", str(jobs)] if scheduler is None else ["--scheduler", scheduler]
-    code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=1800.0)
+    code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=1800.0,
+                                             details=details)
     if code != 0:
         raise RuntimeError(f"kinetosis score --recursive exited {code}: {err.strip()[-800:]}")
     return wall, json.loads(out)["bags"]
@@ -80,21 +81,30 @@ def _dask_runs(root, n_workers):
 def case_fleet(quick=False):
     root = fleet_dir()
     runs = {"pool_1": [], "pool_2": [], "dask_1": [], "dask_2": []}
+    pool_cpu = {"pool_1": [], "pool_2": []}
     rows = {}
     repeats = 1 if quick else 2
+    load_start = os.getloadavg()[0]
     for i in range(repeats):
-        for name, run in (("pool_1", lambda: score_fleet(root, jobs=1)),
-                          ("pool_2", lambda: score_fleet(root, jobs=2)),
-                          ("dask_1", lambda: _dask_runs(root, 1)),
-                          ("dask_2", lambda: _dask_runs(root, 2))):
+        for name, run in (("pool_1", lambda split: score_fleet(root, jobs=1, details=split)),
+                          ("pool_2", lambda split: score_fleet(root, jobs=2, details=split)),
+                          ("dask_1", lambda split: _dask_runs(root, 1)),
+                          ("dask_2", lambda split: _dask_runs(root, 2))):
             log(f"fleet: round {i + 1}/{repeats}: {name} ({os.getloadavg()[0]:.1f} load)")
-            wall, got = run()
+            split = {}
+            wall, got = run(split)
             runs[name].append(wall)
+            if name in pool_cpu:
+                pool_cpu[name].append(split.get("cpu_s"))
             rows[name] = _rows(got)
-            log(f"fleet: {name}: {wall:.1f} s")
+            log(f"fleet: {name}: {wall:.1f} s" + (f" ({split['cpu_s']:.1f} s CPU)"
+                                                   if "cpu_s" in split else ""))
     best = {k: min(v) for k, v in runs.items()}
     pool_ratio = best["pool_1"] / best["pool_2"]
     dask_ratio = best["dask_1"] / best["dask_2"]
+    # CPU of the whole command, its pool workers included: 2 workers doing the same work
+    # cost the same CPU (ratio ~1); more means start-up or contention per worker.
+    pool_cpu_ratio = min(pool_cpu["pool_2"]) / min(pool_cpu["pool_1"])
     reference = rows["pool_1"]
     equal = all(rows[k] == reference for k in rows)
     scored = sum(r["error"] is None for r in reference)
@@ -109,8 +119,9 @@ def case_fleet(quick=False):
         f"2 workers >= {SCALING_LIMIT:g}x 1 worker (process pool and Dask LocalCluster), "
         "tables equal", checks,
         ratio_definition="t(1 worker) / t(2 workers), process pool; Dask in dask_ratio",
-        pool_ratio=pool_ratio, dask_ratio=dask_ratio, all_s=runs, bags=N_BAGS,
-        bag_hours=DURATION_S / 3600, load_avg_1min_at_end=os.getloadavg()[0],
+        pool_ratio=pool_ratio, dask_ratio=dask_ratio, pool_cpu_ratio=pool_cpu_ratio,
+        all_s=runs, pool_cpu_s=pool_cpu, bags=N_BAGS, bag_hours=DURATION_S / 3600,
+        load_avg_1min_at_start=load_start, load_avg_1min_at_end=os.getloadavg()[0],
         includes="subprocess wall times of the whole fleet command")
 
 

@@ -93,10 +93,11 @@ def kinetosis_score(bag, timeout_s=900.0, details=None):
     return wall, rss, json.loads(out)
 
 
-def read_only(bag, timeout_s=900.0):
+def read_only(bag, timeout_s=900.0, details=None):
     """Run the read-alone baseline; returns ``(wall_s, peak_rss_mb, messages)``."""
     argv = [sys.executable, "-c", READ_ONLY_SCRIPT, str(bag)]
-    code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s)
+    code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s,
+                                             details=details)
     if code != 0:
         raise RuntimeError(f"read-only baseline exited {code}: {err.strip()[-800:]}")
     return wall, rss, int(out.split()[0])
@@ -180,18 +181,36 @@ if __name__ == "__main__":  # python -m bench.case_score: generate the cached ba
 FLOOR_SCRIPT = r"""
 import sys, time
 t0 = time.perf_counter()
-from mcap.records import Message
-from mcap.stream_reader import StreamReader
-n = touched = 0
-with open(sys.argv[1], "rb") as stream:
-    for record in StreamReader(stream, skip_magic=False).records:  # decompresses every chunk
-        if type(record) is Message:
-            n += 1
-            touched += record.data[-1]  # touch the end of every payload
+import struct
+import numpy as np
+from backports import zstd
+data = open(sys.argv[1], "rb").read()
+head, n, touched, chunk, pos = struct.Struct("<BQ"), 0, 0, None, 8
+while pos < len(data):
+    op, length = head.unpack_from(data, pos)
+    body = pos + 9
+    if op == 0x06:    # Chunk: decompress it
+        clen = struct.unpack_from("<I", data, body + 28)[0]
+        compression = data[body + 32:body + 32 + clen].decode()
+        dlen = struct.unpack_from("<Q", data, body + 32 + clen)[0]
+        raw = data[body + 40 + clen:body + 40 + clen + dlen]
+        chunk = np.frombuffer(zstd.decompress(raw) if compression == "zstd" else raw, np.uint8)
+    elif op == 0x07 and chunk is not None:    # its Message Index: touch every message
+        count = struct.unpack_from("<I", data, body + 2)[0] // 16
+        offsets = np.frombuffer(data, "<u8", 2 * count, body + 6)[1::2].astype(np.int64)
+        lengths = chunk[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
+        touched += int(chunk[offsets].sum()) + int(chunk[offsets + 8 + lengths.astype(np.int64)].sum())
+        n += count
+    elif op in (0x0F, 0x02):    # DataEnd, Footer
+        break
+    pos = body + length
 print(n, touched, time.perf_counter() - t0)
 """
-"""The floor: decompress every chunk and touch every message with the ``mcap`` library, nothing
-else (no deserialisation, no models)."""
+"""The floor: decompress every chunk and touch every message (its opcode and last byte, found
+through the chunk's Message Index records, all messages of a chunk at once with numpy),
+nothing else: no CRC, no deserialisation, no models, no Python per message.  (Until
+2026-12-16 the floor was the ``mcap`` library's StreamReader building one Message object per
+message, 4x the CPU of this one: a slow Python loop, not a floor.)"""
 
 DECOMPRESS_SCRIPT = r"""
 import sys, time
@@ -215,8 +234,8 @@ t0 = time.perf_counter()
 import kinetosis_ros.cli.score, kinetosis_ros.io.scoring, kinetosis_ros.models.pipeline
 print(time.perf_counter() - t0)
 """
-"""What ``kinetosis score`` imports before it reads a byte (numpy, numba, scipy.signal for the
-filter designs, rosbags): the part of its time no reading path can remove."""
+"""What ``kinetosis score`` imports before it reads a byte (numpy, numba; no longer
+scipy.signal or rosbags): the part of its time no reading path can remove."""
 
 ROSBAGS_FACTOR = 4.0
 FLOOR_FACTOR = 2.0
@@ -261,9 +280,10 @@ def zstd_bag(duration_s, rate_hz=RATE_HZ):
     return path
 
 
-def _script(script, bag, timeout_s=900.0):
+def _script(script, bag, timeout_s=900.0, details=None):
     argv = [sys.executable, "-c", script, str(bag)]
-    code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s)
+    code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s,
+                                             details=details)
     if code != 0:
         raise RuntimeError(f"{script.split()[2]} script exited {code}: {err.strip()[-800:]}")
     return wall, out.split()
@@ -276,31 +296,38 @@ def case_score_speed(quick=False):
     (mcap_file,) = sorted(bag.glob("*.mcap"))
     n_expected = int(round(RATIO_DURATION_S * RATE_HZ)) + 1
     repeats = 2 if quick else 3
-    runs = {"rosbags": [], "floor": [], "ours": [], "decompress": [], "imports": []}
+    names = ("rosbags", "floor", "ours", "decompress", "imports")
+    runs = {k: [] for k in names}
+    cpu = {k: [] for k in names}
     summary = n_read = n_floor = None
-    for i in range(repeats):  # interleaved: all three see the same machine load
+    for i in range(repeats):  # interleaved: all of them see the same machine load
         log(f"score_speed: round {i + 1}/{repeats}: rosbags read, floor, kinetosis score")
-        wall, _, n_read = read_only(bag)
-        runs["rosbags"].append(wall)
-        wall, out = _script(FLOOR_SCRIPT, mcap_file)
-        runs["floor"].append(wall)
-        n_floor = int(out[0])
-        wall, _ = _script(DECOMPRESS_SCRIPT, mcap_file)
-        runs["decompress"].append(wall)
-        wall, _ = _script(IMPORTS_SCRIPT, mcap_file)
-        runs["imports"].append(wall)
-        wall, _, summary = kinetosis_score(bag)
-        runs["ours"].append(wall)
+        for name in names:
+            split = {}
+            if name == "rosbags":
+                wall, _, n_read = read_only(bag, details=split)
+            elif name == "ours":
+                wall, _, summary = kinetosis_score(bag, details=split)
+            else:
+                script = {"floor": FLOOR_SCRIPT, "decompress": DECOMPRESS_SCRIPT,
+                          "imports": IMPORTS_SCRIPT}[name]
+                wall, out = _script(script, mcap_file, details=split)
+                if name == "floor":
+                    n_floor = int(out[0])
+            runs[name].append(wall)
+            cpu[name].append(split.get("cpu_s"))
         log(f"score_speed: rosbags {runs['rosbags'][-1]:.2f} s, floor {runs['floor'][-1]:.2f} s, "
-            f"score {wall:.2f} s")
+            f"score {runs['ours'][-1]:.2f} s (CPU {cpu['rosbags'][-1]:.2f} / "
+            f"{cpu['floor'][-1]:.2f} / {cpu['ours'][-1]:.2f} s)")
     best = {k: min(v) for k, v in runs.items()}
+    best_cpu = {k: min(v) for k, v in cpu.items()}
     vs_rosbags = best["rosbags"] / best["ours"]
     vs_floor = best["ours"] / best["floor"]
     ref = reference_fmss_final(RATIO_DURATION_S)
     diff, fmss_checks = _fmss_checks(summary, ref, "1 h zstd bag")
-    checks = [Check("rosbags read+deserialise / kinetosis score", vs_rosbags,
+    checks = [Check("rosbags read+deserialise / kinetosis score (wall)", vs_rosbags,
                     f">= {ROSBAGS_FACTOR:g}", vs_rosbags >= ROSBAGS_FACTOR),
-              Check("kinetosis score / floor (decompress + touch every message)", vs_floor,
+              Check("kinetosis score / floor (decompress + touch every message; wall)", vs_floor,
                     f"<= {FLOOR_FACTOR:g}", vs_floor <= FLOOR_FACTOR),
               Check("messages read by rosbags", n_read, f"== {n_expected}", n_read == n_expected),
               Check("messages touched by the floor", n_floor, f"== {n_expected}",
@@ -315,7 +342,10 @@ def case_score_speed(quick=False):
         "kinetosis score, same zstd bag, same run)",
         floor_s=best["floor"], over_floor=vs_floor, decompress_only_s=best["decompress"],
         score_imports_s=best["imports"],
-        all_s=runs, bag_mb=_size_mb(bag), bag_messages=n_expected, fmss_final_abs_diff=diff,
-        load_avg_1min_at_end=os.getloadavg()[0],
-        includes="subprocess wall times, min of the interleaved rounds: interpreter start and "
-        "imports included on every side")
+        cpu_s=best_cpu, rosbags_over_score_cpu=best_cpu["rosbags"] / best_cpu["ours"],
+        score_over_floor_cpu=best_cpu["ours"] / best_cpu["floor"],
+        all_s=runs, all_cpu_s=cpu, bag_mb=_size_mb(bag), bag_messages=n_expected,
+        fmss_final_abs_diff=diff, load_avg_1min_at_end=os.getloadavg()[0],
+        includes="every side a subprocess end to end (interpreter start and imports included), "
+        "min of the interleaved rounds; score with its filter designs and numba kernels "
+        "cached (the first round warms both)")

@@ -272,8 +272,9 @@ while True:
     except OSError:
         pass
     time.sleep(0.02)
-sys.stderr.write("\nBENCH_MAXRSS_KB %d %d %d\n"
-                 % (usage.ru_maxrss, peak["RssAnon:"], peak["RssFile:"]))
+sys.stderr.write("\nBENCH_MAXRSS_KB %d %d %d %.4f\n"
+                 % (usage.ru_maxrss, peak["RssAnon:"], peak["RssFile:"],
+                    usage.ru_utime + usage.ru_stime))
 sys.exit(os.waitstatus_to_exitcode(status))
 """
 """Runs the measured command as its grandchild: ``ru_maxrss`` carries over the high-water mark
@@ -289,7 +290,9 @@ def run_measured(argv, env=None, timeout_s=600.0, cwd=None, details=None):
 
     Peak RSS is the command's own ``ru_maxrss`` (see :data:`_RSS_WRAPPER`); wall time includes
     the wrapper's start (~20 ms).  ``details`` (a dict) receives the sampled peaks
-    ``peak_rss_anon_mb`` and ``peak_rss_file_mb``.
+    ``peak_rss_anon_mb`` and ``peak_rss_file_mb``, and ``cpu_s``: the command's user + system
+    CPU time, its own and its waited-for children's (pool workers) -- on a loaded machine the
+    steadier measure of the work done.
     """
     full = [sys.executable, "-c", _RSS_WRAPPER, *argv]
     t0 = time.perf_counter()
@@ -308,6 +311,7 @@ def run_measured(argv, env=None, timeout_s=600.0, cwd=None, details=None):
         if details is not None:
             details["peak_rss_anon_mb"] = int(fields[1]) / 1024.0
             details["peak_rss_file_mb"] = int(fields[2]) / 1024.0
+            details["cpu_s"] = float(fields[3])
         err = head
     return proc.returncode, wall, rss_mb, proc.stdout.decode(errors="replace"), err
 

@@ -129,9 +129,10 @@ _SHOWN_EXTRAS = {
                       "score_10h_peak_rss_anon_mb", "score_10h_peak_rss_file_mb",
                       "fmss_final_abs_diff"),
     "score_vs_rosbags_and_floor": ("floor_s", "over_floor", "decompress_only_s",
-                                   "score_imports_s", "fmss_final_abs_diff",
+                                   "score_imports_s", "rosbags_over_score_cpu",
+                                   "score_over_floor_cpu", "fmss_final_abs_diff",
                                    "load_avg_1min_at_end"),
-    "fleet_scaling": ("pool_ratio", "dask_ratio", "load_avg_1min_at_end"),
+    "fleet_scaling": ("pool_ratio", "dask_ratio", "pool_cpu_ratio", "load_avg_1min_at_end"),
     "estimator_dds": ("published", "received_fmss", "dropped", "processing_p99_ms",
                       "latency_p99_ms"),
 }
