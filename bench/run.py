@@ -3,7 +3,7 @@
 
 Usage::
 
-    python bench/run.py [--quick] [--json] [--case NAME ...] [--list]
+    python bench/run.py [--quick] [--json] [--markdown FILE.md] [--case NAME ...] [--list]
 
 Every case measures our code and a baseline in the same run (ratios from the minimum of
 repeats: the machine is shared), checks the result against a reference path, and reports
@@ -118,6 +118,29 @@ def format_table(doc):
     return "\n".join(lines)
 
 
+def format_markdown(doc):
+    """The cases as a markdown table (the README's speed table): one row per case, its
+    shown extras in the last column, the machine and load in the caption line."""
+    m = doc["machine"]
+    lines = [f"{'Quick' if doc.get('quick') else 'Full'} bench, {m['date']}: {m['cores']} cores, "
+             f"{m['cpu_model']}, load {m.get('load_avg_1min_at_start')} at the start; "
+             f"Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}.", "",
+             "| case | ours | baseline | ratio | target | met | also measured |",
+             "|---|---|---|---|---|---|---|"]
+    for c in doc["cases"]:
+        ratio = "-" if c.get("ratio") is None else f"{c['ratio']:.2f}x"
+        extras = []
+        for key in _SHOWN_EXTRAS.get(c["name"], ()):
+            value = c.get(key)
+            if value is not None:
+                extras.append(f"{key} {value:.4g}" if isinstance(value, float)
+                              else f"{key} {value}")
+        lines.append(f"| {c['name']} | {_fmt_s(c.get('ours_s'))} | {_fmt_s(c.get('baseline_s'))} "
+                     f"| {ratio} | {c['target']} | {'yes' if c['met'] else 'no: ' + c['reason']} "
+                     f"| {'; '.join(extras)} |")
+    return "\n".join(lines)
+
+
 _SHOWN_EXTRAS = {
     "nonlinear_vs_solve_ivp": ("realtime_factor", "fmss_max_abs_diff", "conflict_max_abs_diff_mps2",
                                "numba_compile_cold_s", "baseline_extrapolated_from_s"),
@@ -146,6 +169,8 @@ def main(argv=None):
     parser.add_argument("--json", action="store_true", help="print only JSON on stdout")
     parser.add_argument("--case", action="append", choices=CASE_NAMES, metavar="NAME",
                         help=f"run only this case (repeatable): {', '.join(CASE_NAMES)}")
+    parser.add_argument("--markdown", metavar="FILE.md",
+                        help="also write the results as a markdown table (the README's)")
     parser.add_argument("--list", action="store_true", help="list the cases and exit")
     args = parser.parse_args(argv)
     if args.list:
@@ -154,6 +179,9 @@ def main(argv=None):
         return 0
     doc = run_cases(args.case, quick=args.quick)
     table = format_table(doc)
+    if args.markdown:
+        with open(args.markdown, "w", encoding="utf-8") as f:
+            f.write(format_markdown(doc) + "\n")
     if args.json:
         print(table, file=sys.stderr)
         json.dump(doc, sys.stdout, indent=1, allow_nan=False)
