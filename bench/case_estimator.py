@@ -6,16 +6,26 @@ reliable QoS with queues deep enough that nothing may be lost (bench/dds_procs.p
 
     publisher (Imu, 1 kHz) --> kinetosis_estimator (both models) --> listener (FMSS, diagnostics)
 
-Checks: every published sample comes back as an FMSS message of both models (no drop, no gap
-filled), the per-message processing (the node's whole IMU callback, wall time) has p99 < 0.5 ms,
-the IMU stamp -> FMSS receive latency has p99 < 5 ms (the receive is at the listener, so this
-bounds the publish latency from above), and the FMSS values equal the offline core
-(:func:`kinetosis_ros.models.pipeline.fmss_from_imu`) on the same samples.  The callback's thread
-CPU time is reported too (``processing_cpu_*``), to tell the node's work from preemption on a
-shared machine.
+The node as shipped takes every IMU message waiting in one wake-up and runs them as one batch
+(parameter ``max_batch``).  Definitions, per run:
 
-There is no baseline program: ``baseline_s`` is the real-time budget per message (1 / rate) and
-``ratio`` = budget / p99 processing time (the head-room).
+* processing time per message = a wake-up's wall time (the node's IMU callback, entry to return:
+  decoding, checks, models, every publish) / the messages it took, counted once per message --
+  the target (p99 < 0.5 ms) is on this; the wake-up's own time is reported too
+  (``wakeup_*``), with the messages per wake-up;
+* latency = FMSS receive time at the listener - IMU stamp, for every message (the target, p99
+  < 5 ms; it bounds the publish latency from above), and publish time - stamp in the node
+  (``publish_latency_*``);
+* dropped = IMU samples without an FMSS of both models, plus gaps the node filled.
+
+Checks: nothing dropped, the two p99 targets, and the FMSS values equal to the offline core
+(:func:`kinetosis_ros.models.pipeline.fmss_from_imu`) on the same samples.  The callback's thread
+CPU time is reported too (``processing_cpu_*``), to tell the node's work from preemption.
+
+Baseline (first run of an invocation): the one-by-one path in the same run (``max_batch`` 1:
+one message per callback), reported under ``one_by_one``; ``ratio`` = its per-message p99 /
+ours.  ``bench/run.py --case estimator_dds --repeat 5`` makes five consecutive runs (met only if
+all five are).
 """
 from __future__ import annotations
 
@@ -77,8 +87,10 @@ def _wait_for_outputs(ready, n, patience_s=10.0, limit_s=120.0):
         time.sleep(0.2)
 
 
-def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as-shipped"):
-    """Start estimator and listener, publish for ``duration_s``; returns the three results."""
+def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as-shipped",
+              max_batch=None):
+    """Start estimator and listener, publish for ``duration_s``; returns the three results.
+    ``max_batch``: the node's parameter (None: as shipped)."""
     from kinetosis_ros.processes import ManagedProcess
 
     domain, lock = reserve_domain_id()
@@ -93,7 +105,8 @@ def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as
                  "--executor", executor, "--variant", variant,
                  *(["--breakdown"] if breakdown else []), "--ros-args",
                  "-p", "input_qos:=reliable", "-p", "qos_depth:=20000",
-                 "-p", f"sample_rate_hz:={RATE_HZ}", "-p", "max_gap_s:=1.0"],
+                 "-p", f"sample_rate_hz:={RATE_HZ}", "-p", "max_gap_s:=1.0",
+                 *(["-p", f"max_batch:={max_batch}"] if max_batch else [])],
                 env, workdir / "estimator.log", "estimator")
             procs.append(est)
             lis = ManagedProcess([sys.executable, str(PROCS), "listener", str(out["listener"]),
@@ -123,22 +136,31 @@ def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as
         lock.close()
 
 
-def case_estimator(quick=False, executor="auto", duration_s=None, breakdown=False,
-                   variant="as-shipped"):
-    """``executor`` is the node's ``executor`` parameter (as shipped: ``auto``, which is the
-    events executor here: no ``use_sim_time``); ``variant='fmss-only'`` publishes no conflict
-    topics (a proposal, measured; the case uses the node as shipped)."""
+def _ms(values_s):
+    """median, p99, p99.9, max of seconds, in ms (None without values)."""
+    a = np.asarray(values_s, float)
+    if not a.size:
+        return dict.fromkeys(("median", "p99", "p999", "max"))
+    m = np.percentile(a, [50.0, 99.0, 99.9, 100.0]) * 1e3
+    return {"median": float(m[0]), "p99": float(m[1]), "p999": float(m[2]), "max": float(m[3])}
+
+
+def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", max_batch=None):
+    """One run of the graph: the numbers and the checks of the module docstring."""
     from kinetosis_ros.models.pipeline import fmss_from_imu
 
-    duration_s = duration_s or (20.0 if quick else 60.0)
     with tempfile.TemporaryDirectory(prefix="kinetosis_bench_dds_") as tmp:
-        pub, est, lis, domain = run_graph(duration_s, Path(tmp), executor, breakdown, variant)
+        pub, est, lis, domain = run_graph(duration_s, Path(tmp), executor, breakdown, variant,
+                                          max_batch)
     if "error" in pub:
         raise RuntimeError(pub["error"])
     n = pub["n"]
     stamps = pub["t0_ns"] + np.arange(n, dtype=np.int64) * pub["step_ns"]
     late_s = np.asarray(pub["late_ns"]) * 1e-9
-    callback_s = np.asarray(est["callback_s"])
+    wakeup_s = np.asarray(est["callback_s"])
+    messages = np.asarray(est.get("callback_messages", np.ones(wakeup_s.size)), np.int64)
+    taken = messages > 0
+    per_message_s = np.repeat(wakeup_s[taken] / messages[taken], messages[taken])
     callback_cpu_s = np.asarray(est.get("callback_cpu_s", []))
     counts = est["counts"]
 
@@ -154,6 +176,8 @@ def case_estimator(quick=False, executor="auto", duration_s=None, breakdown=Fals
     dup = int(s_nl.size - uniq.size)
     missing_linear = int(np.setdiff1d(stamps, np.unique(received["linear"][0])).size)
     latency_s = (recv_nl - s_nl) * 1e-9
+    publish_latency_s = (np.asarray(est.get("published_ns", []), np.int64)
+                         - np.asarray(est.get("published_stamp_ns", []), np.int64)) * 1e-9
     # Latency from the moment the sample was actually handed to DDS (publisher lateness removed).
     index = np.searchsorted(stamps, s_nl).clip(0, n - 1)
     latency_from_publish_s = latency_s - late_s[index]
@@ -166,7 +190,7 @@ def case_estimator(quick=False, executor="auto", duration_s=None, breakdown=Fals
     got[index[valid]] = fmss_nl[valid]
     fmss_diff = float(np.nanmax(np.abs(got - fmss_ref))) if np.isfinite(got).any() else np.inf
 
-    p99 = float(np.percentile(callback_s, 99)) if callback_s.size else np.inf
+    p99 = float(np.percentile(per_message_s, 99)) if per_message_s.size else np.inf
     lat_p99 = float(np.percentile(latency_s, 99)) if latency_s.size else np.inf
     node_p99 = [float(d.get("callback_ms_p99", "nan")) for d in lis.get("diagnostics", [])]
     dropped = missing + counts.get("filled", 0)
@@ -177,39 +201,72 @@ def case_estimator(quick=False, executor="auto", duration_s=None, breakdown=Fals
               counts.get("filled", 0) == 0),
         Check("samples the node processed", counts.get("processed", 0), f"== {n}",
               counts.get("processed", 0) == n),
-        Check("per-message processing p99 (s)", p99, f"< {PROCESSING_P99_LIMIT_S:g}",
-              p99 < PROCESSING_P99_LIMIT_S),
-        Check("IMU stamp -> FMSS latency p99 (s)", lat_p99, f"< {LATENCY_P99_LIMIT_S:g}",
-              lat_p99 < LATENCY_P99_LIMIT_S),
+        Check("processing p99 per message (wake-up time / its messages) (s)", p99,
+              f"< {PROCESSING_P99_LIMIT_S:g}", p99 < PROCESSING_P99_LIMIT_S),
+        Check("IMU stamp -> FMSS receive latency p99 (s)", lat_p99,
+              f"< {LATENCY_P99_LIMIT_S:g}", lat_p99 < LATENCY_P99_LIMIT_S),
         Check("max |FMSS over DDS - offline core|", fmss_diff, f"< {FMSS_TOL:g}",
               fmss_diff < FMSS_TOL),
     ]
-    budget = 1.0 / RATE_HZ
-    pct = (lambda a, p: float(np.percentile(a, p)) * 1e3 if a.size else None)
-    return case_result(
-        "estimator_dds", p99, budget, budget / p99 if p99 > 0 else None,
-        "no input dropped, processing p99 < 0.5 ms, stamp->FMSS p99 < 5 ms", checks,
-        ratio_definition="baseline_s / ours_s = real-time budget per message / p99 processing",
-        ours_is="p99 of the node's IMU callback (s)", baseline_is="1 / rate (s)",
-        duration_s=duration_s, rate_hz=RATE_HZ, domain_id=domain, estimator_executor=executor,
-        estimator_variant=variant,
-        published=n, received_fmss=int(uniq.size), dropped=dropped, duplicates=dup,
-        unexpected_stamps=extra, node_counts=counts,
-        processing_median_ms=pct(callback_s, 50), processing_p99_ms=pct(callback_s, 99),
-        processing_p999_ms=pct(callback_s, 99.9), processing_max_ms=pct(callback_s, 100),
-        processing_cpu_median_ms=pct(callback_cpu_s, 50),
-        processing_cpu_p99_ms=pct(callback_cpu_s, 99),
-        latency_median_ms=pct(latency_s, 50), latency_p99_ms=pct(latency_s, 99),
-        latency_max_ms=pct(latency_s, 100),
-        latency_from_publish_p99_ms=pct(latency_from_publish_s, 99),
-        publisher_late_p99_ms=pct(late_s, 99), publisher_late_max_ms=pct(late_s, 100),
-        node_reported_callback_p99_ms_max=max(node_p99) if node_p99 else None,
+    processing, latency = _ms(per_message_s), _ms(latency_s)
+    run = {
+        "max_batch": max_batch or "as shipped", "published": n, "received_fmss": int(uniq.size),
+        "dropped": dropped, "duplicates": dup, "unexpected_stamps": extra, "node_counts": counts,
+        "met": all(c.ok for c in checks), "failing": [c.what for c in checks if not c.ok],
+        **{f"processing_{k}_ms": v for k, v in processing.items()},
+        **{f"latency_{k}_ms": v for k, v in latency.items()},
+        **{f"publish_latency_{k}_ms": v for k, v in _ms(publish_latency_s).items()},
+        **{f"wakeup_{k}_ms": v for k, v in _ms(wakeup_s[taken]).items()},
+        "wakeups": int(taken.sum()),
+        "messages_per_wakeup_mean": float(messages[taken].mean()) if taken.any() else None,
+        "messages_per_wakeup_max": int(messages.max()) if messages.size else None,
+        "processing_cpu_median_ms": _ms(callback_cpu_s)["median"],
+        "processing_cpu_p99_ms": _ms(callback_cpu_s)["p99"],
+        "latency_from_publish_p99_ms": _ms(latency_from_publish_s)["p99"],
+        "publisher_late_p99_ms": _ms(late_s)["p99"], "publisher_late_max_ms": _ms(late_s)["max"],
+        "node_reported_callback_p99_ms_max": max(node_p99) if node_p99 else None,
         # CPU of each process over the run (all its threads), s: what the 2 cores were doing.
-        process_cpu_s={"publisher": pub.get("cpu_s"), "estimator": est.get("cpu_s"),
-                       "listener": lis.get("cpu_s")},
-        estimator_cpu_s_before_first_message=est.get("cpu_s_before_first_message"),
-        estimator_gc=est.get("gc"),
-        fmss_max_abs_diff=fmss_diff, fmss_final=float(fmss_ref[-1]),
-        **({"callback_breakdown_ms": {
-            k: {"median": pct(np.asarray(v), 50), "p99": pct(np.asarray(v), 99), "calls": len(v)}
-            for k, v in est["breakdown_s"].items()}} if "breakdown_s" in est else {}))
+        "process_cpu_s": {"publisher": pub.get("cpu_s"), "estimator": est.get("cpu_s"),
+                          "listener": lis.get("cpu_s")},
+        "estimator_cpu_s_before_first_message": est.get("cpu_s_before_first_message"),
+        "estimator_gc": est.get("gc"), "fmss_max_abs_diff": fmss_diff,
+        "fmss_final": float(fmss_ref[-1]), "domain_id": domain,
+    }
+    if "breakdown_s" in est:
+        run["callback_breakdown_ms"] = {
+            k: {"median": _ms(v)["median"], "p99": _ms(v)["p99"], "calls": len(v)}
+            for k, v in est["breakdown_s"].items()}
+    return run, checks, p99
+
+
+def case_estimator(quick=False, executor="auto", duration_s=None, breakdown=False,
+                   variant="as-shipped", run_index=0, baseline=None):
+    """``executor`` is the node's ``executor`` parameter (as shipped: ``auto``, which is the
+    events executor here: no ``use_sim_time``); ``variant='fmss-only'`` publishes no conflict
+    topics (a proposal, measured; the case uses the node as shipped).  ``baseline`` (default:
+    on the first run of an invocation, ``run_index`` 0) also runs the one-by-one path."""
+    duration_s = duration_s or (20.0 if quick else 60.0)
+    load_at_start = os.getloadavg()[0]
+    one_by_one = None
+    if baseline if baseline is not None else run_index == 0:
+        log("estimator: baseline, the one-by-one path (max_batch 1)")
+        one_by_one, _, _ = measure(duration_s, executor, False, variant, max_batch=1)
+    run, checks, p99 = measure(duration_s, executor, breakdown, variant)
+    budget = 1.0 / RATE_HZ
+    base_p99 = one_by_one["processing_p99_ms"] * 1e-3 if one_by_one else None
+    return case_result(
+        "estimator_dds", p99, base_p99 if base_p99 else budget,
+        (base_p99 if base_p99 else budget) / p99 if p99 > 0 else None,
+        "no input dropped, processing p99 < 0.5 ms, stamp->FMSS p99 < 5 ms", checks,
+        ratio_definition=("baseline_s / ours_s = one-by-one per-message p99 / batched per-message "
+                          "p99 (same run)" if base_p99 else
+                          "baseline_s / ours_s = real-time budget per message / p99 processing"),
+        ours_is="p99 of the per-message processing time (wake-up time / its messages) (s)",
+        baseline_is="the same for the one-by-one path (max_batch 1)" if base_p99
+        else "1 / rate (s)",
+        duration_s=duration_s, rate_hz=RATE_HZ, estimator_executor=executor,
+        estimator_variant=variant, one_by_one=one_by_one,
+        one_by_one_processing_p99_ms=one_by_one["processing_p99_ms"] if one_by_one else None,
+        one_by_one_latency_p99_ms=one_by_one["latency_p99_ms"] if one_by_one else None,
+        load_avg_1min_at_start=load_at_start, load_avg_1min_at_end=os.getloadavg()[0],
+        **{k: v for k, v in run.items() if k not in ("met", "failing")})

@@ -23,6 +23,7 @@ import argparse
 import gc
 import json
 import os
+import struct
 import sys
 import time
 
@@ -114,13 +115,18 @@ def listener(out, ready, depth):
     records = {m: ([], [], []) for m in FMSS_TOPICS}   # stamp_ns, recv_ns, fmss
     diagnostics = []
 
+    from kinetosis_ros.io.cdr import Vector3StampedCdr
+
+    decode = Vector3StampedCdr.decode
+
     def on_fmss(model):
         stamps, recv, values = records[model]
 
-        def callback(msg):
+        def callback(raw):   # raw CDR: no message object per sample (the harness stays light)
             recv.append(time.time_ns())
-            stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
-            values.append(msg.vector.x)
+            stamp, x, _, _ = decode(raw)
+            stamps.append(stamp)
+            values.append(x)
         return callback
 
     def on_diag(msg):
@@ -128,7 +134,8 @@ def listener(out, ready, depth):
             if status.name.endswith(": input"):
                 diagnostics.append({kv.key: kv.value for kv in status.values})
 
-    subs = {m: node.create_subscription(Vector3Stamped, topic, on_fmss(m), reliable_qos(depth))
+    subs = {m: node.create_subscription(Vector3Stamped, topic, on_fmss(m), reliable_qos(depth),
+                                        raw=True)
             for m, topic in FMSS_TOPICS.items()}
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, reliable_qos(100))
 
@@ -168,15 +175,31 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
     from kinetosis_ros.nodes.lifecycle import run_node
 
     class TimedEstimator(KinetosisEstimator):
-        """The node, with every IMU callback timed from entry to return (perf_counter)."""
+        """The node, with every IMU callback (a wake-up: the messages it took) timed from entry
+        to return (perf_counter), and the system time of every nonlinear FMSS publish."""
 
         def __init__(self, **kwargs):
             self._durations = np.zeros(2_000_000)   # wall time per callback, s
             self._cpu = np.zeros(2_000_000)         # CPU time of this thread per callback, s
+            self._messages = np.zeros(2_000_000, np.int64)   # messages taken per callback
             self._n_cb = 0
             super().__init__(**kwargs)
             gc.callbacks.append(self._on_gc)        # garbage-collector pauses, by generation
             self._gc, self._gc_t0 = {}, 0.0
+            self._published_ns = np.zeros((2_000_000, 2), np.int64)   # (stamp, publish time)
+            self._n_pub = 0
+            pub = self.pub_fmss.get("nonlinear")
+            if pub is not None:
+                publish, header = pub.publish, struct.Struct("<iI")
+
+                def timed_publish(data):
+                    publish(data)
+                    if self._n_pub < self._published_ns.shape[0]:
+                        sec, nsec = header.unpack_from(data, 4)
+                        self._published_ns[self._n_pub] = (sec * 1_000_000_000 + nsec,
+                                                           time.time_ns())
+                    self._n_pub += 1
+                pub.publish = timed_publish
 
         def _on_gc(self, phase, info):
             if phase == "start":
@@ -190,11 +213,13 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
                 self._cpu_at_first = _cpu_s()
             c0 = time.thread_time()
             t0 = time.perf_counter()
+            before = self.core.counts["samples"]
             super().on_imu(msg)
             t1 = time.perf_counter()
             if self._n_cb < self._durations.size:
                 self._durations[self._n_cb] = t1 - t0
                 self._cpu[self._n_cb] = time.thread_time() - c0
+                self._messages[self._n_cb] = self.core.counts["samples"] - before
             self._n_cb += 1
 
         if variant == "gc-freeze":
@@ -208,7 +233,7 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
                     self._frozen = True
 
         if variant == "fmss-only":
-            def _publish(self, out):
+            def outputs(self, out):
                 """Proposal measured: the FMSS topics per sample, no conflict topics."""
                 if out is None:
                     return
@@ -219,14 +244,18 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
                             stamp, float(r["fmss"][i]), float(r["norm"][i]),
                             float(r["drive"][i])))
 
-            def _publish_one(self, stamp, step):
+            def one(self, stamp, step):
                 for m, (_, fmss, drive, norm) in step.items():
                     self.pub_fmss[m].publish(self._cdr_out.encode(stamp, fmss, norm, drive))
 
         def close(self):
             super().close()
+            n_pub = min(self._n_pub, self._published_ns.shape[0])
             doc = {"callback_s": self._durations[:self._n_cb].tolist(),
                    "callback_cpu_s": self._cpu[:self._n_cb].tolist(),
+                   "callback_messages": self._messages[:self._n_cb].tolist(),
+                   "published_stamp_ns": self._published_ns[:n_pub, 0].tolist(),
+                   "published_ns": self._published_ns[:n_pub, 1].tolist(),
                    "counts": dict(self.core.counts), "cpu_s": _cpu_s(),
                    "cpu_s_before_first_message": getattr(self, "_cpu_at_first", None),
                    "gc": {g: {"count": len(v), "max_ms": 1e3 * max(v), "total_ms": 1e3 * sum(v)}
@@ -252,7 +281,7 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
                     times.append(time.perf_counter() - t0)
             return wrapper
 
-        ke.imu_from_cdr = timed("imu_from_cdr", ke.imu_from_cdr)
+        ke.imu_fields = timed("imu_fields (decode)", ke.imu_fields)
         Publisher.publish = timed("Publisher.publish (each)", Publisher.publish)
         base_init = TimedEstimator.__init__
 
@@ -262,9 +291,9 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
             self.core.flush_one = timed("StreamingEstimator.flush_one (models, one sample)",
                                         self.core.flush_one)
             self.core.flush = timed("StreamingEstimator.flush (models, batch)", self.core.flush)
-            self._publish_one = timed("KinetosisEstimator._publish_one (4 messages)",
-                                      self._publish_one)
-            self._publish = timed("KinetosisEstimator._publish (batch)", self._publish)
+            self.one = timed("KinetosisEstimator.one (4 messages)", self.one)
+            self.outputs = timed("KinetosisEstimator.outputs (a batch, 4 per sample)",
+                                 self.outputs)
 
         TimedEstimator.__init__ = init
 

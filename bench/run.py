@@ -3,7 +3,8 @@
 
 Usage::
 
-    python bench/run.py [--quick] [--json] [--markdown FILE.md] [--case NAME ...] [--list]
+    python bench/run.py [--quick] [--json] [--markdown FILE.md] [--case NAME ...] [--repeat N]
+                        [--list]
 
 Every case measures our code and a baseline in the same run (ratios from the minimum of
 repeats: the machine is shared), checks the result against a reference path, and reports
@@ -62,26 +63,53 @@ def case_function(name):
 CASE_NAMES = tuple(CASES)
 
 
-def run_cases(names=None, quick=False):
-    """Run the named cases (default all); returns the JSON document ``{machine, cases}``."""
+def run_cases(names=None, quick=False, repeat=1):
+    """Run the named cases (default all), each ``repeat`` times in a row (met only when every
+    run is); returns the JSON document ``{machine, cases}``."""
     names = list(names or CASE_NAMES)
-    doc = {"machine": machine_info(), "quick": bool(quick), "cases": []}
+    doc = {"machine": machine_info(), "quick": bool(quick), "repeat": int(repeat), "cases": []}
     t_start = time.perf_counter()
     for name in names:
-        target = CASES[name][0]
-        log(f"case {name} ({'quick' if quick else 'full'}) ...")
-        t0 = time.perf_counter()
-        try:
-            record = case_function(name)(quick=quick)
-        except Exception as exc:  # a broken case fails loudly, the others still run
-            traceback.print_exc(file=sys.stderr)
-            record = failed_case(name, target, f"{type(exc).__name__}: {exc}")
-        record["case_wall_s"] = round(time.perf_counter() - t0, 3)
-        log(f"case {name}: {'met' if record['met'] else 'NOT MET'} "
-            f"({record['case_wall_s']:.1f} s){'' if record['met'] else ': ' + record['reason']}")
-        doc["cases"].append(record)
+        runs = []
+        for index in range(repeat):
+            what = f" run {index + 1} of {repeat}" if repeat > 1 else ""
+            log(f"case {name} ({'quick' if quick else 'full'}){what} ...")
+            runs.append(_run_case(name, quick, index))
+            record = runs[-1]
+            log(f"case {name}{what}: {'met' if record['met'] else 'NOT MET'} "
+                f"({record['case_wall_s']:.1f} s)"
+                f"{'' if record['met'] else ': ' + record['reason']}")
+        doc["cases"].append(_repeated(runs) if repeat > 1 else runs[0])
     doc["total_wall_s"] = round(time.perf_counter() - t_start, 3)
     return doc
+
+
+def _run_case(name, quick, index):
+    import inspect
+
+    function = case_function(name)
+    t0 = time.perf_counter()
+    try:   # a case that keeps a baseline for the first run only takes run_index
+        takes_index = "run_index" in inspect.signature(function).parameters
+        record = function(quick=quick, **({"run_index": index} if takes_index else {}))
+    except Exception as exc:  # a broken case fails loudly, the others still run
+        traceback.print_exc(file=sys.stderr)
+        record = failed_case(name, CASES[name][0], f"{type(exc).__name__}: {exc}")
+    record["case_wall_s"] = round(time.perf_counter() - t0, 3)
+    return record
+
+
+def _repeated(runs):
+    """One record for consecutive runs of a case: the last run's numbers, ``runs`` with every
+    run, met only if all are."""
+    record = dict(runs[-1])
+    record["runs"] = runs
+    record["met"] = all(r["met"] for r in runs)
+    failing = [f"run {i + 1}: {r['reason']}" for i, r in enumerate(runs) if not r["met"]]
+    record["reason"] = "; ".join(failing)
+    record["runs_met"] = f"{sum(r['met'] for r in runs)} of {len(runs)}"
+    record["case_wall_s"] = round(sum(r["case_wall_s"] for r in runs), 3)
+    return record
 
 
 def _fmt_s(value):
@@ -112,6 +140,10 @@ def format_table(doc):
                 value = c[key]
                 text = f"{value:.4g}" if isinstance(value, float) else str(value)
                 lines.append(f"{'':32s}{key} = {text}")
+        for i, run in enumerate(c.get("runs", [])):
+            lines.append(f"{'':32s}run {i + 1}: {'met' if run['met'] else 'NOT MET'}"
+                         + "".join(f", {key} {_short(run.get(key))}"
+                                   for key in _RUN_EXTRAS.get(c["name"], ())))
         if not c["met"]:
             lines.append(f"{'':32s}NOT MET: {c['reason']}")
     lines.append(f"total {doc.get('total_wall_s', 0):.1f} s")
@@ -141,6 +173,16 @@ def format_markdown(doc):
     return "\n".join(lines)
 
 
+def _short(value):
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+_RUN_EXTRAS = {
+    "estimator_dds": ("processing_median_ms", "processing_p99_ms", "processing_p999_ms",
+                      "processing_max_ms", "latency_p99_ms", "dropped"),
+}
+"""Case -> values shown per run when a case is repeated (``--repeat``)."""
+
 _SHOWN_EXTRAS = {
     "nonlinear_vs_solve_ivp": ("realtime_factor", "fmss_max_abs_diff", "conflict_max_abs_diff_mps2",
                                "numba_compile_cold_s", "baseline_extrapolated_from_s"),
@@ -156,8 +198,12 @@ _SHOWN_EXTRAS = {
                                    "score_over_floor_cpu", "fmss_final_abs_diff",
                                    "load_avg_1min_at_end"),
     "fleet_scaling": ("pool_ratio", "dask_ratio", "pool_cpu_ratio", "load_avg_1min_at_end"),
-    "estimator_dds": ("published", "received_fmss", "dropped", "processing_p99_ms",
-                      "latency_p99_ms"),
+    "estimator_dds": ("published", "received_fmss", "dropped", "processing_median_ms",
+                      "processing_p99_ms", "processing_p999_ms", "processing_max_ms",
+                      "wakeup_p99_ms", "messages_per_wakeup_mean", "latency_median_ms",
+                      "latency_p99_ms", "latency_p999_ms", "latency_max_ms",
+                      "publish_latency_p99_ms", "one_by_one_processing_p99_ms",
+                      "one_by_one_latency_p99_ms", "load_avg_1min_at_end"),
 }
 
 
@@ -171,13 +217,18 @@ def main(argv=None):
                         help=f"run only this case (repeatable): {', '.join(CASE_NAMES)}")
     parser.add_argument("--markdown", metavar="FILE.md",
                         help="also write the results as a markdown table (the README's)")
+    parser.add_argument("--repeat", type=int, default=1, metavar="N",
+                        help="run each case N times in a row; met only if every run is "
+                             "(default 1; e.g. --case estimator_dds --repeat 5)")
     parser.add_argument("--list", action="store_true", help="list the cases and exit")
     args = parser.parse_args(argv)
+    if args.repeat < 1:
+        parser.error("--repeat must be at least 1")
     if args.list:
         for name in CASE_NAMES:
             print(name)
         return 0
-    doc = run_cases(args.case, quick=args.quick)
+    doc = run_cases(args.case, quick=args.quick, repeat=args.repeat)
     table = format_table(doc)
     if args.markdown:
         with open(args.markdown, "w", encoding="utf-8") as f:

@@ -29,7 +29,8 @@ kinetosis_estimator:
     models: [nonlinear, linear]  # the paper's models; add in1 for IN1's MSI (kinetosis/msi/in1)
     sample_rate_hz: 0.0        # nominal input rate, Hz (0 = median of the first intervals)
     max_gap_s: 1.0             # longest gap bridged by holding the last sample, s
-    batch_size: 1              # samples per model call
+    max_batch: 256             # most IMU messages per wake-up, run as one batch (1 = one by one)
+    batch_size: 1              # fewest samples per model call
     publish_every: 1           # publish outputs for every n-th sample
     fmss_warn: 5.0             # diagnostics WARN at or above this FMSS
     fmss_error: 10.0           # diagnostics ERROR at or above this FMSS

@@ -70,6 +70,9 @@ DIAGNOSTIC_STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
 KEY_VALUE = "diagnostic_msgs/msg/KeyValue"
 FLOAT64 = "std_msgs/msg/Float64"
 
+DIAG_OK, DIAG_WARN, DIAG_ERROR, DIAG_STALE = 0, 1, 2, 3
+"""Diagnostic levels (diagnostic_msgs/DiagnosticStatus constants) as plain ints."""
+
 # ---------------------------------------------------------------------------------------------
 # Topics (relative names; see docs/ros.md)
 # ---------------------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ analytic FRD/NED -> FLU/ENU maps.
 import numpy as np
 import pytest
 
-from kinetosis_ros import contract
+from kinetosis_ros import contract, errors
 from kinetosis_ros.io import cdr
 from kinetosis_ros.io import ros_messages as rm
 from kinetosis_ros.io.cdr import cdr_header_stamp_ns
@@ -213,6 +213,20 @@ def test_vector3_stamped_cdr_is_byte_identical_to_the_serialiser(frame_id):
         back = TS.deserialize_cdr(ours, contract.VECTOR3_STAMPED)
         assert rm.vector3_stamped_to_array(back)[0] == stamp
         assert back.header.frame_id == frame_id
+
+
+@pytest.mark.parametrize("frame_id", ["", "base_link", "a_longer_frame_id_12345"])
+def test_vector3_stamped_cdr_decode_reads_the_serialiser_in_both_byte_orders(frame_id):
+    """decode (the bench listener's raw path) against rosbags' serialiser, little and big
+    endian; truncated bytes are an InputError."""
+    types = rm.typestore_types(TS)
+    stamp, xyz = 2 * contract.NS_PER_S + 3, (0.5, -1e-300, 19.99)
+    msg = rm.build_vector3_stamped(types, stamp, frame_id, xyz)
+    for little in (True, False):
+        raw = bytes(TS.serialize_cdr(msg, contract.VECTOR3_STAMPED, little_endian=little))
+        assert cdr.Vector3StampedCdr.decode(raw) == (stamp, *xyz)
+    with pytest.raises(errors.InputError, match="malformed geometry_msgs/Vector3Stamped"):
+        cdr.Vector3StampedCdr.decode(raw[:-1])
 
 
 def test_cdr_header_stamp_reads_both_byte_orders():

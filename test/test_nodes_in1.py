@@ -92,8 +92,10 @@ def test_estimator_node_publishes_in1_msi_equal_to_offline(ros_processes, rclpy_
 
     # IN1 runs every 0.1 s of stamps after the first period: all but the last partial chunk
     expected_msgs = (n - 1) // 10 * 10
+    # (both IN1 topics complete: the last chunk's two messages travel on different writers)
     assert spin_until(node, lambda: len(msi) >= expected_msgs and len(fmss) >= n
-                      and in1_status(), 60.0), (len(msi), len(fmss), est.log())
+                      and set(conflict) == set(msi) and in1_status(), 60.0), \
+        (len(msi), len(fmss), est.log())
     assert len(fmss) == n          # the paper's model: every sample, as before
     index = {int(t): i for i, t in enumerate(stamps)}
     assert set(msi) <= set(index) and set(conflict) == set(msi)

@@ -225,6 +225,26 @@ def imu_from_cdr(raw):
     return (sec * NS_PER_S + nanosec, v[0:4], v[5:8], v[8:11], v[4] != -1.0)
 
 
+def imu_fields(msg, imu_class):
+    """One ``sensor_msgs/Imu`` as a raw subscription delivers it (CDR bytes) or as a message
+    object -> :func:`imu_from_cdr`'s tuple; bytes in another encapsulation than plain CDR are
+    deserialised by rclpy (``imu_class``).  Raises :class:`~kinetosis_ros.errors.InputError`
+    for bytes that do not decode."""
+    from kinetosis_ros.io.ros_messages import imu_to_arrays
+
+    if not isinstance(msg, bytes):
+        return imu_to_arrays(msg)
+    fields = imu_from_cdr(msg)
+    if fields is not None:
+        return fields
+    from rclpy.serialization import deserialize_message
+
+    try:
+        return imu_to_arrays(deserialize_message(msg, imu_class))
+    except Exception as exc:   # rclpy raises plain exceptions for undecodable buffers
+        raise InputError(f"undecodable sensor_msgs/Imu ({len(msg)} bytes): {exc}") from None
+
+
 class Vector3StampedCdr:
     """Serialise ``geometry_msgs/Vector3Stamped`` with a fixed ``frame_id`` to CDR (little
     endian) in one ``struct`` call; ``rclpy`` publishers take the bytes as they are."""
@@ -235,6 +255,21 @@ class Vector3StampedCdr:
         self.frame_id = frame_id
         self._frame = frame
         self._struct = struct.Struct(f"<4siII{len(frame)}s{pad}x3d")
+
+    @staticmethod
+    def decode(data) -> tuple:
+        """CDR bytes of a ``geometry_msgs/Vector3Stamped`` (any frame_id, either byte order)
+        -> ``(stamp_ns, x, y, z)``; InputError when they do not hold one."""
+        endian = _CDR_ENCAPSULATION.get(bytes(data[0:2]))
+        try:
+            if endian is None:
+                raise struct.error("not plain CDR")
+            sec, nanosec, n = _CDR_HEADER[endian].unpack_from(data, 4)
+            x, y, z = struct.unpack_from(endian + "3d", data, _first_double_offset(n))
+        except struct.error:
+            raise InputError(f"malformed geometry_msgs/Vector3Stamped: {len(data)} bytes") \
+                from None
+        return sec * NS_PER_S + nanosec, x, y, z
 
     def encode(self, stamp_ns: int, x: float, y: float, z: float) -> bytes:
         sec, nanosec = divmod(int(stamp_ns), NS_PER_S)

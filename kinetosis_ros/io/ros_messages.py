@@ -26,12 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinetosis_ros.contract import (ACCEL_STAMPED, CLOCK, DIAGNOSTIC_ARRAY, DIAGNOSTIC_STATUS,
+from kinetosis_ros.contract import (ACCEL_STAMPED, CLOCK, DIAG_ERROR, DIAG_OK,  # noqa: F401
+                                    DIAG_STALE, DIAG_WARN, DIAGNOSTIC_ARRAY, DIAGNOSTIC_STATUS,
                                     FLOAT64, IMU, JOINT_STATE, KEY_VALUE, NS_PER_S, ODOMETRY,
                                     VECTOR3_STAMPED)
-
-# Diagnostic levels (diagnostic_msgs/DiagnosticStatus constants) as plain ints.
-DIAG_OK, DIAG_WARN, DIAG_ERROR, DIAG_STALE = 0, 1, 2, 3
 
 
 # --------------------------------------------------------------------------------------------

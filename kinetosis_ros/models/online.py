@@ -79,6 +79,29 @@ def _one_sample_kernel(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, cfg, p, n_sub,
         _lagged_hill(norm, hill_b, hill_n, P, lag_b, lag_a, lag_lin, row)
 
 
+@njit(cache=True)
+def _batch_kernel(samples, cfg, p, n_sub, x_nl, last_u, lag_nl, zi_lin, lag_lin, filt_b, filt_a,
+                  run_nl, run_lin, out):
+    """:func:`_one_sample_kernel` over the rows of ``samples`` (N, 10) = [s (3), w (3), q xyzw
+    (4)] in order, the states carried from row to row in place; ``out`` (N, 2, 6).
+
+    The same per-sample arithmetic in the same order as N calls of the one-sample kernel (so the
+    outputs are identical, not merely close), in one dispatch.  Stops at the first row whose
+    output is not finite and returns its index (N when every row is finite): the caller
+    restarts the models there, as the one-sample path does."""
+    for k in range(samples.shape[0]):
+        r = samples[k]
+        _one_sample_kernel(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], cfg, p,
+                           n_sub, x_nl, last_u, lag_nl, zi_lin, lag_lin, filt_b, filt_a,
+                           run_nl, run_lin, out[k])
+        for m in range(2):
+            if (m == 0 and run_nl) or (m == 1 and run_lin):
+                for c in range(6):
+                    if not math.isfinite(out[k, m, c]):
+                        return k
+    return samples.shape[0]
+
+
 class OneSampleStep:
     """Per-sample fast path of the nonlinear and linear SVC models for IMU input.
 
@@ -162,7 +185,24 @@ class OneSampleStep:
         _one_sample_kernel(s[0], s[1], s[2], w[0], w[1], w[2], q[0], q[1], q[2], q[3],
                            self.cfg, self.p, self.n_sub, x, u, lag_nl, zi, lag_lin,
                            self.filt_b, self.filt_a, self.run_nl, self.run_lin, self.out)
-        rows = self.out.tolist()
+        return self._rows(self.out.tolist())
+
+    def run(self, samples, states, out):
+        """Run the rows of ``samples`` (N, 10) float64, [s, w, q] as in :meth:`step`, through
+        the models in one compiled call; ``out`` (N, 2, 6) receives the rows of :meth:`step`'s
+        kernel (nonlinear, linear; :data:`OUT_COLUMNS`).  ``states`` update in place.
+
+        Returns the number of rows run with a finite output: N, or the index of the first
+        non-finite one (the states then hold that sample's non-finite result: start over)."""
+        nl = states["nonlinear"] if self.run_nl else None
+        li = states["linear"] if self.run_lin else None
+        x, u, lag_nl, zi, lag_lin = self._arrays(nl, li)
+        return int(_batch_kernel(samples, self.cfg, self.p, self.n_sub, x, u, lag_nl, zi,
+                                 lag_lin, self.filt_b, self.filt_a, self.run_nl, self.run_lin,
+                                 out))
+
+    def _rows(self, rows):
+        """The kernel's output rows -> :meth:`step`'s dict."""
         out = {}
         if self.run_nl:
             c0, c1, c2, fmss, drive, norm = rows[0]

@@ -17,11 +17,15 @@ from kinetosis_ros.contract import IN1_MODEL, MODEL_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import head_inputs_from_imu
 from kinetosis_ros.models.intervals import IntervalClassifier, IntervalKind
-from kinetosis_ros.models.online import OneSampleStep
+from kinetosis_ros.models.online import OUT_COLUMNS, OneSampleStep
 from kinetosis_ros.models.parameters import SVCParams
 from kinetosis_ros.models.pipeline import make_model
 from kinetosis_ros.models.severity import hill
 from kinetosis_ros.models.validity import STATUS_NAMES, classify_sample, simulate_finite
+
+MODEL_ROW = {"nonlinear": 0, "linear": 1}
+"""Row of a model in the compiled kernel's output (:data:`~kinetosis_ros.models.online.OUT_COLUMNS`
+per row)."""
 
 N_RATE_ESTIMATE = 10
 """Intervals whose median fixes the nominal sample interval when ``sample_rate_hz`` is 0."""
@@ -65,6 +69,7 @@ class StreamingEstimator:
                            model_restarts=0, held_outputs=0)
         self.max_interval_s = 0.0
         self._pending = []          # (stamp_ns, s, w, q) accepted, not yet run through the models
+        self._ready = []            # outputs run at a restart, handed out by the next flush
         self._startup = []          # samples held back until the nominal rate is known
         self._last_stamp_ns = None
         self._last_sample = None
@@ -160,18 +165,19 @@ class StreamingEstimator:
         """The hot path: run the single pending sample, if that is what is pending and the
         one-sample step can take it.  Returns ``(stamp_ns, {model: (conflict (3,), fmss,
         drive, |conflict|)})`` or None (then :meth:`flush` does the work)."""
-        if len(self._pending) != 1 or self.fast is None or not self.fast.usable(self.states):
+        if len(self._pending) != 1 or self._ready or self.fast is None or \
+                not self.fast.usable(self.states):
             return None
-        stamp, s, w, q = self._pending.pop()
-        for chunked in self.chunked:
-            chunked.add(stamp, s, w, q)
+        stamp, s, w, q = self._pending[0]
         step = self.fast.step(s, w, q, self.states)
         if not all(map(math.isfinite, (v for c, *rest in step.values() for v in (*c, *rest)))):
-            # Output guard: never publish NaN; the array path restarts the model (flush).
-            self._pending.append((stamp, s, w, q))
-            self.states = {m: None for m in self.model_names}
-            self.counts["model_restarts"] += 1
+            # Output guard: never publish NaN; the array path restarts the model (flush).  The
+            # sample stays pending, not yet handed to the seats/IN1: flush hands it over once.
+            self._restart_models()
             return None
+        self._pending = []
+        for chunked in self.chunked:
+            chunked.add(stamp, s, w, q)
         for name, (c, fmss, drive, _) in step.items():
             self.last[name] = (stamp, c, fmss, drive)
         self.counts["processed"] += 1
@@ -201,8 +207,16 @@ class StreamingEstimator:
             self._pending.append((stamp + j * step_ns, s, w, q))
         self.counts["filled"] += k - 1
 
+    def _restart_models(self):
+        """After a non-finite output of the one-sample path: the models start over (fresh
+        states) at that sample, counted."""
+        self.states = {m: None for m in self.model_names}
+        self.counts["model_restarts"] += 1
+
     def _restart(self):
-        self.flush()
+        out = self.flush()
+        if out is not None:       # the samples before the jump: their outputs still count
+            self._ready.append(out)
         for chunked in (self._seats, self._in1):
             if chunked is not None:
                 chunked.flush()       # the last values before the restart stay readable
@@ -255,28 +269,68 @@ class StreamingEstimator:
         return None if self.seats is None else self.seats.flush()
 
     def flush(self):
-        """Run the accepted samples through the models.
+        """Run the accepted samples through the models, as one batch.
+
+        Samples run through the compiled per-sample kernel in one call
+        (:meth:`OneSampleStep.run`: the same arithmetic as :meth:`flush_one` sample after
+        sample, so any split of a stream into batches gives the same outputs), except where the
+        one-sample path would not run either: the first sample of fresh models (their states
+        start from a first ``simulate``) and everything when the fast path is off (``fast=False``
+        or no numba), which take the vectorised models with their output guard
+        (:func:`~kinetosis_ros.models.validity.simulate_finite`).  A non-finite output of the
+        kernel restarts the models at that sample, as :meth:`flush_one` does.
 
         Returns
         -------
         dict or None
-            ``{"stamp_ns": (N,), model: {"conflict": (N, 3), "fmss": (N,), "drive": (N,)}}``
+            ``{"stamp_ns": (N,), model: {"conflict": (N, 3), "fmss", "drive", "norm": (N,)}}``
         """
+        out = self._run_pending()
+        if self._ready:    # outputs run at a restart come first (they are older)
+            out = concatenate_outputs(self._ready + ([out] if out is not None else []))
+            self._ready = []
+        return out
+
+    def _run_pending(self):
         if not self._pending:
             return None
         one = self.flush_one()
         if one is not None:
             return self._one_as_arrays(*one)
-        stamp = np.fromiter((x[0] for x in self._pending), dtype=np.int64, count=len(self._pending))
-        s = np.stack([x[1] for x in self._pending])
-        w = np.stack([x[2] for x in self._pending])
-        q = np.stack([x[3] for x in self._pending])
+        samples, self._pending = self._pending, []
         for chunked in self.chunked:
-            for sample in self._pending:
+            for sample in samples:
                 chunked.add(*sample)
-        self._pending = []
-        inputs = head_inputs_from_imu(s, w, q, g=self.params.g_mps2)
+        n = len(samples)
+        stamp = np.fromiter((x[0] for x in samples), dtype=np.int64, count=n)
+        values = np.array([x[1] + x[2] + x[3] for x in samples], dtype=np.float64)
+        rows = np.empty((n, 2, len(OUT_COLUMNS)))     # nonlinear, linear (OneSampleStep)
+        at = 0
+        while at < n:
+            fast = self.fast
+            if fast is not None and fast.usable(self.states):
+                at += fast.run(values[at:], self.states, rows[at:])
+                if at < n:            # non-finite output: start over at this sample
+                    self._restart_models()
+                continue
+            end = n if fast is None or not fast.compiled else at + 1
+            self._run_arrays(values[at:end], rows[at:end])
+            at = end
         out = {"stamp_ns": stamp}
+        for name in self.model_names:
+            r = rows[:, MODEL_ROW[name]]
+            out[name] = {"conflict": r[:, 0:3], "fmss": r[:, 3], "drive": r[:, 4],
+                         "norm": r[:, 5]}
+            self.last[name] = (int(stamp[-1]), r[-1, 0:3].copy(), float(r[-1, 3]),
+                               float(r[-1, 4]))
+        self.counts["processed"] += n
+        return out
+
+    def _run_arrays(self, values, rows):
+        """The vectorised models with their output guard on ``values`` (N, 10) from the current
+        states; their outputs into ``rows`` (N, 2, 6) as the kernel lays them out."""
+        inputs = head_inputs_from_imu(values[:, 0:3], values[:, 3:6], values[:, 6:10],
+                                      g=self.params.g_mps2)
         sev = self.params.severity
         for name, model in self.models.items():
             result, guard = simulate_finite(model, inputs, self.dt_s, self.states[name])
@@ -284,13 +338,20 @@ class StreamingEstimator:
             self.counts["held_outputs"] += guard.held
             self.states[name] = result.state
             norm = np.linalg.norm(result.conflict_head, axis=-1)
-            drive = sev.P * hill(norm, sev.b_mps2, sev.n)
-            out[name] = {"conflict": result.conflict_head, "fmss": result.fmss, "drive": drive,
-                         "norm": norm}
-            self.last[name] = (int(stamp[-1]), result.conflict_head[-1], float(result.fmss[-1]),
-                               float(drive[-1]))
-        self.counts["processed"] += len(stamp)
-        return out
+            r = rows[:, MODEL_ROW[name]]
+            r[:, 0:3] = result.conflict_head
+            r[:, 3] = result.fmss
+            r[:, 4] = sev.P * hill(norm, sev.b_mps2, sev.n)
+            r[:, 5] = norm
+
+
+def concatenate_outputs(outs):
+    """Outputs of :meth:`StreamingEstimator.flush` one after the other, as one."""
+    joined = {"stamp_ns": np.concatenate([o["stamp_ns"] for o in outs])}
+    for name in outs[0]:
+        if name != "stamp_ns":
+            joined[name] = {k: np.concatenate([o[name][k] for o in outs]) for k in outs[0][name]}
+    return joined
 
 
 class ChunkedSamples:
@@ -369,9 +430,14 @@ class RingBuffer:
         self._data = np.zeros(int(size))
         self._n = 0
 
-    def append(self, value):
-        self._data[self._n % self._data.size] = value
-        self._n += 1
+    def append(self, value, count=1):
+        """Append ``value`` ``count`` times (a batch's per-message time, once per message)."""
+        size = self._data.size
+        if count == 1:
+            self._data[self._n % size] = value
+        else:
+            self._data[(self._n + np.arange(min(count, size))) % size] = value
+        self._n += count
 
     def __len__(self):
         return min(self._n, self._data.size)
