@@ -215,6 +215,18 @@ class LiveEstimator:
             self.sink.seats(self.core.flush_seats())
             self.sink.in1(self.core.flush_in1())
 
+    def accept_imu(self, fields, frame_id=None, expected_frame="", batched=False):
+        """One decoded ``sensor_msgs/Imu``: ``(stamp_ns, q xyzw, w, s, has_orientation)``;
+        ``frame_id`` (None: not checked) other than ``expected_frame`` is counted, used as is."""
+        stamp, q, w, s, has_orientation = fields
+        if frame_id is not None and frame_id != expected_frame:
+            self.foreign_frame(frame_id, expected_frame)
+        if not has_orientation:
+            self.reject("bad_orientation",
+                        "IMU without orientation (orientation_covariance[0] = -1)")
+        else:
+            self.accept(stamp, s, w, q, batched)
+
     def reject(self, counter, reason):
         """A message that is no sample (undecodable, no orientation): counted, never run."""
         self.core.counts["samples"] += 1

@@ -106,9 +106,7 @@ class KinetosisEstimator(Node):
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu
 
-        if self.input_kind == "imu":
-            # raw: the callback gets the CDR bytes and decodes the few fields it needs
-            # (io.cdr.imu_from_cdr) instead of rclpy building a whole Imu object.
+        if self.input_kind == "imu":   # raw: CDR bytes, no rclpy Imu object per message
             self._imu_type = Imu
             self._imu_sub = self.create_subscription(Imu, TOPIC_IMU, self.on_imu, qos_in,
                                                      raw=True)
@@ -170,19 +168,12 @@ class KinetosisEstimator(Node):
 
     def _take_imu(self, msg, batched):
         try:
-            stamp, q, w, s, has_orientation = imu_fields(msg, self._imu_type)
+            fields = imu_fields(msg, self._imu_type)
         except InputError as exc:
             self.live.reject("malformed", str(exc))
             return
-        if self.frame_id and isinstance(msg, bytes):
-            frame = cdr_header_frame_id(msg)
-            if frame != self.frame_id:
-                self.live.foreign_frame(frame or "", self.frame_id)
-        if not has_orientation:
-            self.live.reject("bad_orientation",
-                             "IMU without orientation (orientation_covariance[0] = -1)")
-        else:
-            self.live.accept(stamp, s, w, q, batched)
+        frame = cdr_header_frame_id(msg) if self.frame_id and isinstance(msg, bytes) else None
+        self.live.accept_imu(fields, frame, self.frame_id, batched)
 
     def _half(self, accept, *fields):
         """Odometry (stamp, q, w) or AccelStamped (stamp, a): a sample once both are in."""
@@ -190,8 +181,7 @@ class KinetosisEstimator(Node):
         if accept(*fields):
             self.live.end_batch(time.perf_counter() - t0)
 
-    def on_diagnostics_timer(self):
-        """No input for a whole period (or none yet): report it on the node clock."""
+    def on_diagnostics_timer(self):   # diagnostics on the node clock when no input came
         self.live.timer(lambda: self.get_clock().now().nanoseconds)
 
     # -- outputs (LiveEstimator's sink) -------------------------------------------------------
