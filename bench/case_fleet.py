@@ -68,43 +68,55 @@ def _rows(rows):
     return [{k: r.get(k) for k in ROW_KEYS} | {"error": r.get("error")} for r in rows]
 
 
-def _dask_runs(root, n_workers):
-    from dask.distributed import LocalCluster
+def _process_cpu_s():
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _dask_runs(root, n_workers, details=None):
+    from dask.distributed import Client, LocalCluster
 
     # One single-threaded worker process per core: the scoring of a bag is one sequential
     # stream; threads would only contend for the GIL.
     with LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
-        return score_fleet(root, scheduler=cluster.scheduler_address)
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        before = client.run(_process_cpu_s)
+        result = score_fleet(root, scheduler=cluster.scheduler_address, details=details)
+        after = client.run(_process_cpu_s)
+    if details is not None:   # the workers' CPU (not children of the command) plus its own
+        details["cpu_s"] = details.get("cpu_s", 0.0) + sum(after[w] - before[w] for w in after)
+    return result
 
 
 def case_fleet(quick=False):
     root = fleet_dir()
     runs = {"pool_1": [], "pool_2": [], "dask_1": [], "dask_2": []}
-    pool_cpu = {"pool_1": [], "pool_2": []}
+    cpu = {k: [] for k in runs}
     rows = {}
     repeats = 1 if quick else 2
     load_start = os.getloadavg()[0]
     for i in range(repeats):
         for name, run in (("pool_1", lambda split: score_fleet(root, jobs=1, details=split)),
                           ("pool_2", lambda split: score_fleet(root, jobs=2, details=split)),
-                          ("dask_1", lambda split: _dask_runs(root, 1)),
-                          ("dask_2", lambda split: _dask_runs(root, 2))):
+                          ("dask_1", lambda split: _dask_runs(root, 1, split)),
+                          ("dask_2", lambda split: _dask_runs(root, 2, split))):
             log(f"fleet: round {i + 1}/{repeats}: {name} ({os.getloadavg()[0]:.1f} load)")
             split = {}
             wall, got = run(split)
             runs[name].append(wall)
-            if name in pool_cpu:
-                pool_cpu[name].append(split.get("cpu_s"))
+            cpu[name].append(split.get("cpu_s"))
             rows[name] = _rows(got)
             log(f"fleet: {name}: {wall:.1f} s" + (f" ({split['cpu_s']:.1f} s CPU)"
                                                    if "cpu_s" in split else ""))
     best = {k: min(v) for k, v in runs.items()}
     pool_ratio = best["pool_1"] / best["pool_2"]
     dask_ratio = best["dask_1"] / best["dask_2"]
-    # CPU of the whole command, its pool workers included: 2 workers doing the same work
-    # cost the same CPU (ratio ~1); more means start-up or contention per worker.
-    pool_cpu_ratio = min(pool_cpu["pool_2"]) / min(pool_cpu["pool_1"])
+    # CPU of the whole command, its pool or Dask workers included: 2 workers doing the same
+    # work cost the same CPU (ratio ~1); more means start-up or contention per worker.
+    pool_cpu_ratio = min(cpu["pool_2"]) / min(cpu["pool_1"])
+    dask_cpu_ratio = min(cpu["dask_2"]) / min(cpu["dask_1"])
     reference = rows["pool_1"]
     equal = all(rows[k] == reference for k in rows)
     scored = sum(r["error"] is None for r in reference)
@@ -120,7 +132,7 @@ def case_fleet(quick=False):
         "tables equal", checks,
         ratio_definition="t(1 worker) / t(2 workers), process pool; Dask in dask_ratio",
         pool_ratio=pool_ratio, dask_ratio=dask_ratio, pool_cpu_ratio=pool_cpu_ratio,
-        all_s=runs, pool_cpu_s=pool_cpu, bags=N_BAGS, bag_hours=DURATION_S / 3600,
+        dask_cpu_ratio=dask_cpu_ratio, all_s=runs, all_cpu_s=cpu, bags=N_BAGS, bag_hours=DURATION_S / 3600,
         load_avg_1min_at_start=load_start, load_avg_1min_at_end=os.getloadavg()[0],
         includes="subprocess wall times of the whole fleet command")
 
