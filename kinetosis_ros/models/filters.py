@@ -34,12 +34,16 @@ _MEMORY = {}   # key -> tuple of arrays, this process
 _DISK = None   # the cache file's entries, read once
 
 
-def cache_dir() -> Path:
-    """Where :func:`design` keeps its coefficients (see the module doc)."""
+def cache_dir() -> Path | None:
+    """Where :func:`design` keeps its coefficients (see the module doc); None when there is
+    no home directory to put it in (designs are then made in every run)."""
     explicit = os.environ.get("KINETOSIS_CACHE_DIR")
     if explicit:
         return Path(explicit)
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    try:
+        base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    except (RuntimeError, KeyError):   # no HOME and no passwd entry
+        return None
     return Path(base) / "kinetosis_ros"
 
 
@@ -69,7 +73,7 @@ def _disk_entries():
             _DISK = json.loads((cache_dir() / CACHE_FILE).read_text(encoding="utf-8"))
             if not isinstance(_DISK, dict):
                 _DISK = {}
-        except (OSError, ValueError):
+        except (OSError, ValueError, TypeError):   # none yet, damaged, or no cache dir
             _DISK = {}
     return _DISK
 
@@ -80,6 +84,8 @@ def _store(key, value):
     entries = _disk_entries()
     entries[key] = value
     directory = cache_dir()
+    if directory is None:
+        return
     try:
         directory.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=".filter_designs.", dir=directory)
