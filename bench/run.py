@@ -150,12 +150,16 @@ def format_table(doc):
     return "\n".join(lines)
 
 
+def _fmt_load(value):
+    return "unknown" if value is None else f"{value:.1f}"
+
+
 def format_markdown(doc):
     """The cases as a markdown table (the README's speed table): one row per case, its
     shown extras in the last column, the machine and load in the caption line."""
     m = doc["machine"]
     lines = [f"{'Quick' if doc.get('quick') else 'Full'} bench, {m['date']}: {m['cores']} cores, "
-             f"{m['cpu_model']}, load {m.get('load_avg_1min_at_start')} at the start; "
+             f"{m['cpu_model']}, load {_fmt_load(m.get('load_avg_1min_at_start'))} at the start; "
              f"Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}.", "",
              "| case | ours | baseline | ratio | target | met | also measured |",
              "|---|---|---|---|---|---|---|"]
