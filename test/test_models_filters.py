@@ -131,3 +131,18 @@ def test_score_imports_neither_scipy_signal_nor_rosbags_once_designs_are_cached(
     scored = [json.loads(r.stdout.rsplit("LOADED", 1)[0]) for r in runs]
     assert scored[0]["fmss_final"] == scored[1]["fmss_final"]
     assert scored[0]["msdv_z"] == scored[1]["msdv_z"]
+
+
+def test_an_edited_design_is_never_read_back_stale(cache, tmp_path, monkeypatch):
+    import importlib
+
+    module = tmp_path / "mod_design_probe.py"
+    module.write_text("def compute(x):\n    return ([x, 1.0],)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    probe = importlib.import_module("mod_design_probe")
+    assert filters.design("probe", probe.compute, 2.0)[0].tolist() == [2.0, 1.0]
+    module.write_text("def compute(x):\n    return ([x, 30.0],)\n")   # the design code changes (and its size: no stale .pyc)
+    importlib.invalidate_caches()
+    probe = importlib.reload(probe)
+    filters.clear_memory()
+    assert filters.design("probe", probe.compute, 2.0)[0].tolist() == [2.0, 30.0]

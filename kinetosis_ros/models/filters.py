@@ -7,8 +7,8 @@ design and run them costs ~1 s of CPU, more than reading and scoring a one-hour 
 
 * :func:`design` computes a design once with scipy and keeps its coefficients on disk (JSON,
   whose float text round-trips every double exactly), keyed by the design's name, its
-  arguments and the scipy version; later runs read them back bit for bit, the way numba keeps
-  its compiled kernels.  Where the cache cannot be written (read-only home) every run designs
+  arguments, the scipy version and a hash of the module that computes it; later runs read
+  them back bit for bit, the way numba keeps its compiled kernels.  Where the cache cannot be written (read-only home) every run designs
   again; nothing else changes.
 * :func:`lfilter` and :func:`sosfilt` run the recursions as compiled kernels written in the
   operation order of scipy's own C loops (direct form II transposed; cascaded sections), so
@@ -53,7 +53,7 @@ def design(name, compute, *args):
     (floats, tuples, frozen dataclasses)."""
     import scipy
 
-    key = f"{name}{args!r} scipy {scipy.__version__}"
+    key = f"{name}{args!r} scipy {scipy.__version__} source {_source_tag(compute)}"
     if key in _MEMORY:
         return _MEMORY[key]
     stored = _disk_entries().get(key)
@@ -64,6 +64,25 @@ def design(name, compute, *args):
         _store(key, [part.tolist() for part in value])
     _MEMORY[key] = value   # shared by every caller, as an lru_cache would: do not modify
     return value
+
+
+def _source_tag(compute):
+    """Hash of the source file that defines ``compute``: editing the design code (or anything
+    beside it in its module) makes a new key, so a stale design is never read back."""
+    import hashlib
+
+    path = compute.__code__.co_filename
+    tag = _SOURCE_TAGS.get(path)
+    if tag is None:
+        try:
+            tag = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+        except OSError:
+            tag = "unknown"
+        _SOURCE_TAGS[path] = tag
+    return tag
+
+
+_SOURCE_TAGS = {}
 
 
 def _disk_entries():
@@ -100,6 +119,7 @@ def clear_memory():
     """Forget the designs of this process (tests: force a read from disk)."""
     global _DISK
     _MEMORY.clear()
+    _SOURCE_TAGS.clear()
     _DISK = None
 
 
