@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetosis_ros.cli.output import to_jsonable
 from kinetosis_ros.contract import STANDARD_GRAVITY_MPS2
 
 
@@ -78,7 +79,7 @@ def case_result(name, ours_s, baseline_s, ratio, target, checks, **extra):
         "checks": [{"what": c.what, "value": _num(c.value), "limit": c.limit, "ok": bool(c.ok)}
                    for c in checks],
     }
-    record.update({k: _jsonable(v) for k, v in extra.items()})
+    record.update({k: to_jsonable(v) for k, v in extra.items()})
     return record
 
 
@@ -102,20 +103,6 @@ def _fmt(value):
     if value == 0 or 1e-3 <= abs(value) < 1e5:
         return f"{value:.4g}"
     return f"{value:.3e}"
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
 
 
 # ---------------------------------------------------------------------------------------------

@@ -7,6 +7,8 @@ more than 6 significant digits or on an FMSS that rounds to ``0.00``; the JSON c
 document and fail on a string that parses as a number.
 """
 import argparse
+import ast
+import io
 import json
 import math
 import re
@@ -14,7 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from kinetosis_ros.cli.common import plural, sig
+import numpy as np
+
+from kinetosis_ros.cli import output
+from kinetosis_ros.cli.output import emit_json, json_text, plural, sig
 from kinetosis_ros.cli.main import build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,6 +86,42 @@ def test_sig_keeps_three_significant_digits(value, text):
 
 def test_plural():
     assert plural(1, "bag") == "1 bag" and plural(2, "bag") == "2 bags"
+
+
+def test_json_has_numpy_values_converted_and_nan_as_null():
+    """numpy NaN scalars too (np.float64 is a float: it used to pass through as NaN and make
+    emit_json raise, allow_nan=False)."""
+    buf = io.StringIO()
+    doc = {"a": np.arange(3), "b": np.float64(np.nan), "c": (np.int64(2), float("inf")),
+           "d": {1: np.float32(0.5)}, "e": np.float32(np.inf)}
+    emit_json(doc, buf)
+    assert json.loads(buf.getvalue()) == {"a": [0, 1, 2], "b": None, "c": [2, None],
+                                          "d": {"1": 0.5}, "e": None}
+    assert json_text(doc) == buf.getvalue()
+
+
+CLI_DIR = ROOT / "kinetosis_ros" / "cli"
+OUTPUT_ONLY = {"json.dump", "json.dumps", "tqdm"}
+"""Calls that belong to cli/output.py only: every other command module uses its helpers."""
+
+
+def test_every_command_uses_the_one_output_module():
+    offenders = []
+    for path in sorted(CLI_DIR.glob("*.py")):
+        if path.name == "output.py":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call):
+                name = ast.unparse(node.func)
+                if name in OUTPUT_ONLY or name.endswith(".tqdm"):
+                    offenders.append(f"{path.name}:{node.lineno} {name}")
+            if isinstance(node, ast.ImportFrom) and node.module and "tqdm" in node.module:
+                offenders.append(f"{path.name}:{node.lineno} from {node.module}")
+    assert not offenders, offenders
+    assert not (CLI_DIR / "common.py").exists()
+    for name in ("emit_json", "sig", "plural", "wrote", "report_written", "progress"):
+        assert callable(getattr(output, name))
 
 
 def test_the_checks_catch_what_they_are_for():

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress, sig, wrote
+from kinetosis_ros.cli.output import emit_json, progress, sig, wrote
 from kinetosis_ros.contract import AXES, PRESET_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight.acah import ADS33_LIMITS, UnmodelledDynamics, sensitivity_db

@@ -1,7 +1,7 @@
 """Terminal tables and the figure of the cabin (``--cabin`` of score, study and report)."""
 from __future__ import annotations
 
-from kinetosis_ros.cli.common import sig
+from kinetosis_ros.cli.output import sig
 
 
 def seat_table(summary):
@@ -127,7 +127,7 @@ def plot_cabin(path, cabin, doc):
     """
     import numpy as np
 
-    from kinetosis_ros.cli.common import matplotlib_pyplot
+    from kinetosis_ros.cli.figures import matplotlib_pyplot
 
     plt = matplotlib_pyplot()
     presets = list(doc["cg"]["fmss_final_mean"])

@@ -17,7 +17,16 @@ import textwrap
 
 import numpy as np
 
-from kinetosis_ros.cli.common import matplotlib_pyplot as pyplot
+
+def matplotlib_pyplot():
+    """pyplot with a non-interactive backend (commands write files, they never open windows)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
 
 SIZES_IN = {"single": (8.0, 4.6), "wide": (12.0, 4.6), "tall": (11.0, 6.8), "square": (6.0, 5.4)}
 """Figure sizes (inches) by layout: one panel, two panels side by side, a 2x2 grid, one square."""
@@ -31,7 +40,7 @@ CAPTION_WIDTH_CHARS = {"single": 110, "wide": 165, "tall": 150, "square": 80}
 
 def new_figure(layout="single", nrows=1, ncols=1, **kwargs):
     """``(fig, axes)`` in the house style; ``axes`` is one Axes for 1x1, else an array."""
-    plt = pyplot()
+    plt = matplotlib_pyplot()
     plt.rcParams.update(FONT_SIZES)
     kwargs.setdefault("squeeze", True)
     fig, axes = plt.subplots(nrows, ncols, figsize=SIZES_IN[layout], layout="constrained",
@@ -96,6 +105,6 @@ def legend(ax, **kwargs):
 def save(fig, path):
     """Write the figure (PNG at DPI unless the suffix says otherwise) and close it."""
     fig.savefig(path, dpi=DPI)
-    pyplot().close(fig)
+    matplotlib_pyplot().close(fig)
     return str(path)
 

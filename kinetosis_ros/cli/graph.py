@@ -22,7 +22,7 @@ from pathlib import Path
 from kinetosis_ros.contract import (MODEL_NAMES, PRESET_NAMES, TOPIC_ACCEL, TOPIC_CLOCK,
                                     TOPIC_CONTROLS, TOPIC_DIAGNOSTICS, TOPIC_IMU, TOPIC_ODOM,
                                     TURBULENCE_LEVELS, absolute, graph_topics, model_topic)
-from kinetosis_ros.cli.common import sig
+from kinetosis_ros.cli.output import sig
 from kinetosis_ros.errors import InputError
 
 NODE_MODULE = "kinetosis_ros.nodes.{}"
@@ -129,7 +129,7 @@ def run(args):
             shutil.rmtree(work, ignore_errors=True)
     summary["bag"] = str(bag) if args.record else None
     if args.json:
-        from kinetosis_ros.cli.common import emit_json
+        from kinetosis_ros.cli.output import emit_json
 
         emit_json(summary)
     else:

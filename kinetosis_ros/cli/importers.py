@@ -42,11 +42,11 @@ def run(args):
     summary = importers.write_imu_bag(args.out, log, topic=args.topic, frame_id=args.frame_id,
                                       start_ns=args.start_ns)
     summary["log"] = str(args.log)
-    from kinetosis_ros.cli.common import wrote
+    from kinetosis_ros.cli.output import wrote
 
     wrote(args.out, summary)
     if args.json:
-        from kinetosis_ros.cli.common import emit_json
+        from kinetosis_ros.cli.output import emit_json
 
         emit_json(summary)
     else:

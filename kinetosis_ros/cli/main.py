@@ -73,7 +73,7 @@ def main(argv=None):
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
-    from kinetosis_ros.cli.common import WRITTEN, report_written
+    from kinetosis_ros.cli.output import WRITTEN, report_written
 
     WRITTEN.clear()
     try:

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress, wrote
+from kinetosis_ros.cli.output import emit_json, progress, wrote
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.tables import read_csv_columns
 from kinetosis_ros.models import calibration

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress, sig, wrote
+from kinetosis_ros.cli.output import emit_json, json_text, progress, sig, wrote
 from kinetosis_ros.errors import InputError
 
 QUICK = {"duration": 30.0, "seeds": 1, "sweep_seeds": 1, "fig3_points": 4, "fig3_dt": 0.05,
@@ -62,7 +62,7 @@ def cmd_report(args):
     settings["cabin"] = args.cabin
     doc = build_report(args.outdir, settings)
     with open(os.path.join(args.outdir, "report.json"), "w", encoding="utf-8") as f:
-        f.write(_json_text(doc))
+        f.write(json_text(doc))
     markdown = render_markdown(doc)
     with open(os.path.join(args.outdir, "report.md"), "w", encoding="utf-8") as f:
         f.write(markdown)
@@ -77,14 +77,6 @@ def cmd_report(args):
         print(f"wrote {len(doc['figures'])} figures, report.md, report.html and report.json "
               f"to {args.outdir}")
     return 0
-
-
-def _json_text(doc):
-    import io
-
-    buf = io.StringIO()
-    emit_json(doc, buf)
-    return buf.getvalue()
 
 
 def build_report(outdir, settings):
@@ -179,7 +171,7 @@ def build_report(outdir, settings):
                     "reduction_pct": PAPER_REDUCTION_PCT}
     doc["figures"] = {k: os.path.basename(v) for k, v in figures.items()}
     doc["runtime_s"] = time.perf_counter() - t0
-    return json.loads(_json_text(doc))
+    return json.loads(json_text(doc))
 
 
 def plot_turbulence_sensitivity(path, rows, duration_s):

@@ -8,7 +8,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from kinetosis_ros.cli.common import emit_json
+from kinetosis_ros.cli.output import emit_json
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.executables import NODES, PACKAGE, wrapper_source
 

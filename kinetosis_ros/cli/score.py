@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from kinetosis_ros.cli.common import plural, progress, sig, wrote
+from kinetosis_ros.cli.output import plural, progress, sig, wrote
 from kinetosis_ros.errors import InputError
 
 MODEL_CHOICES = {"nonlinear": ("nonlinear",), "linear": ("linear",), "both": ("nonlinear", "linear"),
@@ -144,7 +144,7 @@ def run_single(args, options):
         if path:
             wrote(path, summary)
     if args.json:
-        from kinetosis_ros.cli.common import emit_json
+        from kinetosis_ros.cli.output import emit_json
 
         emit_json(summary)
     else:
@@ -214,7 +214,7 @@ def _score_of(summary, model):
 
 def plot_result(result, path):
     """Score per model (FMSS; IN1's MSI % on a second axis) and conflict components, PNG."""
-    from kinetosis_ros.cli.common import matplotlib_pyplot
+    from kinetosis_ros.cli.figures import matplotlib_pyplot
 
     plt = matplotlib_pyplot()
     series, s = result.series, result.summary
@@ -273,7 +273,7 @@ def run_recursive(args, options):
             tmp_html.write_text(fleet_page(rows, options.models), encoding="utf-8")
         rows = [{k: v for k, v in r.items() if k != "display"} for r in rows]
     if args.json:
-        from kinetosis_ros.cli.common import emit_json
+        from kinetosis_ros.cli.output import emit_json
 
         emit_json({"bags": rows, "scored": sum("error" not in r for r in rows),
                    "failed": sum("error" in r for r in rows),
@@ -337,7 +337,7 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from kinetosis_ros.cli.common import progress
+    from kinetosis_ros.cli.output import progress
 
     jobs = jobs or os.cpu_count() or 1
     if jobs == 1 or len(bags) == 1:

@@ -11,7 +11,8 @@ import sys
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, matplotlib_pyplot, progress, wrote
+from kinetosis_ros.cli.figures import matplotlib_pyplot
+from kinetosis_ros.cli.output import emit_json, progress, wrote
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.tables import read_csv_columns
 from kinetosis_ros.models.frames import head_inputs_from_rates

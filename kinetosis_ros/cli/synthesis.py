@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetosis_ros.cli.common import emit_json, progress, sig, wrote
+from kinetosis_ros.cli.output import emit_json, progress, sig, wrote
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.cli.afcs import _add_unmodelled_args, _unmodelled_from_args
 from kinetosis_ros.contract import AXES
@@ -215,7 +215,7 @@ def print_pareto(front):
 
 
 def plot_pareto(path, front, doc):
-    from kinetosis_ros.cli.common import matplotlib_pyplot
+    from kinetosis_ros.cli.figures import matplotlib_pyplot
 
     plt = matplotlib_pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))

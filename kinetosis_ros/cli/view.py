@@ -139,7 +139,7 @@ def serve_bag(args):
             stats = view.stats()
             view.close()
     if args.json:
-        from kinetosis_ros.cli.common import emit_json
+        from kinetosis_ros.cli.output import emit_json
 
         emit_json({"bag": str(args.bag), "topics": [s.topic for s in specs], "plays": plays,
                    **stats})

@@ -1,20 +1,34 @@
-"""Helpers shared by the subcommands: JSON output, progress bars, figures."""
+"""The tail of every command: ``--json`` documents, text numbers, files written, progress.
+
+One home for how a command reports, so that every command reads the same (test/test_cli_output.py
+checks them all):
+
+- :func:`emit_json` -- one JSON document on stdout; numpy values become plain numbers, NaN and
+  Inf become ``null`` (never invalid JSON);
+- :func:`sig` -- a number in text to significant digits (JSON keeps full precision);
+  :func:`plural` -- '1 bag', '2 bags';
+- :func:`wrote` -- record a file the command wrote; ``kinetosis`` lists them on stderr at the end
+  (:func:`report_written`) and the ``--json`` document carries them under ``"written"``;
+- :func:`progress` -- a progress bar on stderr (stdout stays the result).
+"""
 import json
+import math
 import sys
 
 import numpy as np
 
 
-def _to_jsonable(obj):
+def to_jsonable(obj):
+    """``obj`` with numpy arrays and scalars as Python lists and numbers, NaN/Inf as None."""
     if isinstance(obj, dict):
-        return {str(k): _to_jsonable(v) for k, v in obj.items()}
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_to_jsonable(v) for v in obj]
+        return [to_jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _to_jsonable(obj.tolist())
+        return to_jsonable(obj.tolist())
     if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
+        obj = obj.item()          # a numpy NaN too must become null, not break the JSON
+    if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
 
@@ -22,9 +36,18 @@ def _to_jsonable(obj):
 def emit_json(document, stream=None):
     """Write one JSON document (numpy values converted; NaN/Inf become null) to stdout."""
     stream = stream or sys.stdout
-    json.dump(_to_jsonable(document), stream, indent=1, allow_nan=False)
+    json.dump(to_jsonable(document), stream, indent=1, allow_nan=False)
     stream.write("\n")
     stream.flush()
+
+
+def json_text(document):
+    """The text :func:`emit_json` writes (for a file the command writes, e.g. report.json)."""
+    import io
+
+    buf = io.StringIO()
+    emit_json(document, buf)
+    return buf.getvalue()
 
 
 def progress(iterable=None, total=None, desc=None, disable=None, unit="it"):
@@ -35,22 +58,10 @@ def progress(iterable=None, total=None, desc=None, disable=None, unit="it"):
                 unit=unit)
 
 
-def matplotlib_pyplot():
-    """pyplot with a non-interactive backend (commands write files, they never open windows)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def sig(value, digits=3):
     """``value`` as text with ``digits`` significant digits (text output only; JSON keeps full
     precision): 0.00155 -> '0.00155', 24.27 -> '24.3', 0.2 -> '0.200', 1234.7 -> '1235'.
     Magnitudes below 1e-4 or of 1e7 and above use an exponent; NaN/None -> 'n/a'."""
-    import math
-
     if value is None:
         return "n/a"
     value = float(value)
