@@ -1,8 +1,10 @@
 """AFCS commands: ``design``, ``study``, ``drb-sweep`` (issue 3; paper Fig. 5-9, 11-13).
 
-Thin wrappers over :mod:`kinetosis_ros.flight`; the figure functions here are also used by
-``kinetosis report``.
+Thin wrappers over :mod:`kinetosis_ros.flight` (the comparison of the presets is
+:mod:`kinetosis_ros.flight.comparison`); the figure functions and the turning-point text here are
+also used by ``kinetosis report``.
 """
+import contextlib
 import math
 
 import numpy as np
@@ -10,17 +12,14 @@ import numpy as np
 from kinetosis_ros.cli.output import emit_json, progress, sig, wrote
 from kinetosis_ros.contract import AXES, PRESET_NAMES
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.flight.acah import ADS33_LIMITS, UnmodelledDynamics, sensitivity_db
-from kinetosis_ros.flight.decoupling import invariant_zeros
+from kinetosis_ros.flight import comparison
+from kinetosis_ros.flight.acah import UnmodelledDynamics, sensitivity_db
 from kinetosis_ros.flight.design import (CONTROLLER_KIND, PAPER_FMSS_FINAL, PAPER_REDUCTION_PCT,
                                          design_acah, design_preset, preset_targets)
 from kinetosis_ros.flight.plant import westland_lynx_hover
-from kinetosis_ros.flight.study import DEFAULT_DT_S, closed_loop, simulate_fmss, summarize
+from kinetosis_ros.flight.study import DEFAULT_DT_S, StudyOptionError, check_study_options
 from kinetosis_ros.flight.sweep import DEFAULT_SWEEP_DRBS, TURNING_FRACTION, drb_sweep
 from kinetosis_ros.flight.turbulence import W20_KT, ceti_table
-
-SENSITIVITY_SCALES = (2.0, 4.0, 8.0)
-"""Extra intensity factors on the medium level for the saturation study."""
 
 
 def register(subparsers):
@@ -100,68 +99,26 @@ def _add_sim_args(p, seeds):
     p.add_argument("--json", action="store_true", help="print one JSON document")
 
 
+STUDY_OPTIONS = {"turbulence": "--turbulence", "seeds": "--seeds", "duration_s": "--duration",
+                 "dt_s": "--dt", "scale": "--scale"}
+"""The study fields (flight.study.check_study_options, SynthesisProblem) by their option names."""
+
+
+@contextlib.contextmanager
+def study_option_errors():
+    """Inside: a study option the flight layer refuses is an InputError naming the option."""
+    try:
+        yield
+    except StudyOptionError as exc:
+        raise InputError(exc.message(STUDY_OPTIONS)) from None
+
+
 def _check_sim_args(args):
-    if args.seeds < 1:
-        raise InputError("--seeds must be at least 1")
-    for name in ("duration", "dt"):
-        value = getattr(args, name)
-        if not (np.isfinite(value) and value > 0):
-            raise InputError(f"--{name} must be positive, got {value}")
-    if args.dt > args.duration:
-        raise InputError("--dt must not exceed --duration")
+    with study_option_errors():
+        check_study_options(args.turbulence, args.seeds, args.duration, args.dt, args.scale)
 
 
 # ---- design --------------------------------------------------------------------------------
-
-def design_document(design, unmodelled=None):
-    """JSON-ready description of an ACAH design: per axis metrics, decoupling, plant."""
-    metrics = design.metrics(unmodelled)
-    plant, dec = design.plant, design.decoupling
-    doc = {"preset": design.name, "targets_source": design.target_source}
-    doc.update(metrics)
-    if unmodelled is not None:
-        doc["unmodelled_dynamics"] = unmodelled.to_dict()
-        doc["all_ads33_pass_with_unmodelled"] = all(m["with_unmodelled"]["ads33"]["all"]
-                                                    for m in metrics.values())
-        doc["full_loop_with_unmodelled"] = full_loop_stability(design, unmodelled)
-    doc["ads33_limits"] = ADS33_LIMITS
-    doc["all_ads33_pass"] = all(m["ads33"]["all"] for m in metrics.values())
-    doc["decoupling"] = {
-        "outputs": list(dec.output_names),
-        "relative_degrees": list(dec.relative_degrees),
-        "channel_poles_rad_s": {k: list(v) for k, v in dec.channel_poles.items()},
-        "M_d": dec.M_d,
-        "K_d": dec.K_d,
-        "zero_dynamics_rad_s": _complex_list(dec.zero_dynamics()),
-        "invariant_zeros_rad_s": _complex_list(invariant_zeros(plant.A, plant.B, dec.C)),
-        "residual_coupling_max": float(dec.residual_coupling(np.logspace(-2, 2, 41)).max()),
-    }
-    doc["plant"] = {
-        "name": plant.name,
-        "source": plant.source,
-        "states": list(plant.state_names),
-        "controls": list(plant.control_names),
-        "control_range_deg": dict(zip(plant.control_names, plant.control_range_deg.tolist())),
-        "open_loop_eigenvalues_rad_s": _complex_list(plant.open_loop_eigenvalues()),
-    }
-    return doc
-
-
-def full_loop_stability(design, unmodelled):
-    """Stability of the whole MIMO loop -- plant, Falb-Wolovich decoupling and controllers --
-    with the actuator and delay on every input.  The per-channel margins assume the decoupling
-    still cancels the plant; its state feedback K_d x passes through the actuator and delay
-    too, which the channels do not see."""
-    loop = closed_loop(design, ceti_table(design.plant, "medium"), unmodelled)
-    body = slice(0, loop.n - loop.n_ceti)     # the gust filters only drive the loop
-    poles = np.linalg.eigvals(loop.F[body, body])
-    return {"stable": bool(np.all(poles.real < 0)), "max_real_pole_rad_s": float(poles.real.max()),
-            "n_states": int(loop.n - loop.n_ceti)}
-
-
-def _complex_list(values):
-    return [{"re": float(np.real(v)), "im": float(np.imag(v))} for v in values]
-
 
 def _design_from_args(args):
     if args.roll_drb is None and args.pitch_drb is None and args.controller is None:
@@ -205,7 +162,7 @@ def _print_loop_table(doc, key=None):
 
 def cmd_design(args):
     design = _design_from_args(args)
-    doc = design_document(design, _unmodelled_from_args(args))
+    doc = comparison.design_document(design, _unmodelled_from_args(args))
     if args.plot:
         plot_sensitivity(args.plot, [design])
         doc["plot"] = wrote(args.plot, doc)
@@ -262,61 +219,25 @@ def plot_sensitivity(path, designs, axes=("pitch", "roll")):
 
 # ---- study ---------------------------------------------------------------------------------
 
-def run_presets(level="medium", scale=1.0, seeds=4, duration_s=1200.0, dt_s=DEFAULT_DT_S,
-                linear=False, desc=None, unmodelled=None, cabin=None, in1=False):
-    """Run the three presets under one CETI level; returns (designs, run, summary, reductions)."""
-    designs = [design_preset(name) for name in PRESET_NAMES]
-    ceti = ceti_table(designs[0].plant, level, scale)
-    with progress(total=round(duration_s), desc=desc or f"study {level} x{scale:g}") as bar:
-        run = simulate_fmss(designs, ceti, duration_s=duration_s, seeds=range(seeds), dt_s=dt_s,
-                            linear=linear, progress=lambda s: bar.update(round(s)),
-                            unmodelled=unmodelled, cabin=cabin, in1=in1)
-    summary = summarize(run, designs)
-    base = summary["ads33"]["fmss_final_mean"]
-    reductions = {name: 100.0 * (1.0 - summary[name]["fmss_final_mean"] / base)
-                  for name in PRESET_NAMES if name != "ads33"}
-    return designs, run, summary, reductions, ceti
-
-
 def cmd_study(args):
     _check_sim_args(args)
-    if not (np.isfinite(args.scale) and args.scale > 0):
-        raise InputError(f"--scale must be positive, got {args.scale}")
     unmodelled = _unmodelled_from_args(args)
     cabin = _cabin_from_args(args)
-    designs, run, summary, reductions, ceti = run_presets(
+    _, run, summary, reductions, ceti = comparison.run_presets(
         args.turbulence, args.scale, args.seeds, args.duration, args.dt, args.linear,
-        unmodelled=unmodelled, cabin=cabin, in1=args.model != "paper")
-    for name in PRESET_NAMES:
-        summary[name]["paper_fmss_final"] = PAPER_FMSS_FINAL[name]
-        summary[name]["controller"] = CONTROLLER_KIND[name]
-    paired = {name: 100.0 * (1.0 - run.fmss_final[i] / run.fmss_final[0])
-              for i, name in enumerate(run.names) if i}
-    doc = {
-        "presets": summary,
-        "reduction_pct": reductions,
-        "reduction_pct_paired": {k: {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1))
-                                     if v.size > 1 else 0.0} for k, v in paired.items()},
-        "ranking_ok": bool(summary["ads33"]["fmss_final_mean"] > summary["new"]["fmss_final_mean"]
-                           > summary["aggressive"]["fmss_final_mean"]),
-        "paper": {"fmss_final": PAPER_FMSS_FINAL, "reduction_pct": PAPER_REDUCTION_PCT},
-        "turbulence": ceti.table(),
-        "seeds": list(run.seeds),
-        "duration_s": run.duration_s,
-        "dt_s": run.dt_s,
-        "runtime_s": run.runtime_s,
-    }
-    if unmodelled is not None:
-        doc["unmodelled_dynamics"] = unmodelled.to_dict()
+        unmodelled=unmodelled, cabin=cabin, in1=args.model != "paper", progress_bar=progress)
+    doc = comparison.study_document(run, summary, reductions, ceti, unmodelled)
     if cabin is not None:
         from kinetosis_ros.cli.cabin import study_seats_document
 
         doc["cabin"] = study_seats_document(cabin, run)
-        doc["cabin"]["drb_leverage"] = drb_leverage(cabin, args, ceti, unmodelled)
+        doc["cabin"]["drb_leverage"] = comparison.drb_leverage(
+            cabin, args.seeds, args.duration, args.dt, ceti, unmodelled, progress_bar=progress)
     if run.msi_in1_final is not None:
-        doc["in1"] = in1_study_document(run)
+        doc["in1"] = comparison.in1_study_document(run)
     if args.sensitivity:
-        doc["sensitivity"] = turbulence_sensitivity(args.seeds, args.duration, args.dt)
+        doc["sensitivity"] = comparison.turbulence_sensitivity(args.seeds, args.duration, args.dt,
+                                                               progress_bar=progress)
     if args.plot:
         plot_fmss_traces(args.plot, run)
         doc["plot"] = wrote(args.plot, doc)
@@ -349,74 +270,6 @@ def _cabin_from_args(args):
     from kinetosis_ros.io.cabin import load_cabin
 
     return load_cabin(args.cabin) if getattr(args, "cabin", None) else None
-
-
-DRB_LEVERAGE_FACTOR = 1.25
-"""How far each axis' DRB is raised from the ``new`` preset to see which one matters most (the
-PI pitch loop reaches at most 2.19 rad/s at PM 60 deg, 1.39x the preset's 1.58)."""
-
-
-def drb_leverage(cabin, args, ceti, unmodelled=None):
-    """Per seat: FMSS reduction (%) of raising the roll DRB, and of raising the pitch DRB, by
-    :data:`DRB_LEVERAGE_FACTOR`
-    from the ``new`` preset (same seeds, paired); which of the two matters most there."""
-    from kinetosis_ros.flight.design import design_acah
-
-    base = design_preset("new")
-    variants = [base]
-    for axis in ("roll", "pitch"):
-        targets = {**base.targets_rad_s, axis: DRB_LEVERAGE_FACTOR * base.targets_rad_s[axis]}
-        variants.append(design_acah(targets, base.kinds, name=f"new_{axis}_x{DRB_LEVERAGE_FACTOR:g}"))
-    with progress(total=round(args.duration), desc="study: DRB leverage per seat") as bar:
-        run = simulate_fmss(variants, ceti, duration_s=args.duration, seeds=range(args.seeds),
-                            dt_s=args.dt, progress=lambda s: bar.update(round(s)),
-                            unmodelled=unmodelled, cabin=cabin)
-    points = [("cg", run.fmss_final)] + [
-        (name, run.seat_fmss_final[..., i]) for i, name in enumerate(run.seat_names)]
-    out = {"factor": DRB_LEVERAGE_FACTOR, "from": "new",
-           "drb_rad_s": {v.name: {a: float(v.targets_rad_s[a]) for a in ("roll", "pitch")}
-                         for v in variants}, "points": []}
-    for name, fmss in points:   # fmss (designs, seeds)
-        roll = float(np.mean(100.0 * (1.0 - fmss[1] / fmss[0])))
-        pitch = float(np.mean(100.0 * (1.0 - fmss[2] / fmss[0])))
-        out["points"].append({"name": name, "reduction_pct": {"roll": roll, "pitch": pitch},
-                              "matters_most": "roll" if roll > pitch else "pitch"})
-    out["same_drb_everywhere"] = len({p["matters_most"] for p in out["points"]}) == 1
-    return out
-
-
-def in1_study_document(run):
-    """IN1's MSI per preset, reductions against ads33 (of the means, and paired) and ranking."""
-    msi = {name: run.msi_in1_final[i] for i, name in enumerate(run.names)}
-    mean = {n: float(np.mean(v)) for n, v in msi.items()}
-    base = run.names[0]
-    paired = {n: 100.0 * (1.0 - msi[n] / msi[base]) for n in run.names[1:]}
-    return {
-        "msi_final_mean_pct": mean,
-        "msi_final_std_pct": {n: float(np.std(v, ddof=1)) if v.size > 1 else 0.0 for n, v in msi.items()},
-        "reduction_pct": {n: 100.0 * (1.0 - mean[n] / mean[base]) for n in run.names[1:]},
-        "reduction_pct_paired": {n: {"mean": float(np.mean(v)),
-                                     "std": float(np.std(v, ddof=1)) if v.size > 1 else 0.0}
-                                 for n, v in paired.items()},
-        "ranking": sorted(mean, key=mean.get, reverse=True),
-        "ranking_ok": bool(mean["ads33"] > mean["new"] > mean["aggressive"]),
-    }
-
-
-def turbulence_sensitivity(seeds, duration_s, dt_s):
-    """Final FMSS and reductions for light / medium / heavy and medium x SENSITIVITY_SCALES."""
-    cases = [(level, 1.0) for level in W20_KT] + [("medium", s) for s in SENSITIVITY_SCALES]
-    rows = []
-    for level, scale in cases:
-        _, _, summary, reductions, ceti = run_presets(level, scale, seeds, duration_s, dt_s)
-        rows.append({
-            "level": level, "scale": scale,
-            "ceti_rms_pct": dict(zip(("collective", "lateral", "longitudinal", "pedal"),
-                                     ceti.rms_pct.tolist())),
-            "fmss_final_mean": {n: summary[n]["fmss_final_mean"] for n in PRESET_NAMES},
-            "reduction_pct": reductions,
-        })
-    return rows
 
 
 def plot_fmss_traces(path, run):

@@ -42,7 +42,7 @@ def register(subparsers):
 
 
 def cmd_report(args):
-    from kinetosis_ros.cli.afcs import SENSITIVITY_SCALES
+    from kinetosis_ros.flight.comparison import SENSITIVITY_SCALES
 
     settings = {"duration": args.duration, "seeds": args.seeds, "sweep_seeds": args.sweep_seeds,
                 "fig3_points": args.fig3_points, "fig3_dt": 0.02, "fig3_duration": 1200.0,
@@ -84,6 +84,7 @@ def build_report(outdir, settings):
     from kinetosis_ros.cli import afcs
     from kinetosis_ros.cli.models import plot_bode, plot_pitch_sweep, sweep_grid
     from kinetosis_ros.contract import PRESET_NAMES
+    from kinetosis_ros.flight import comparison
     from kinetosis_ros.flight.design import (PAPER_DRB_RAD_S, PAPER_FMSS_FINAL,
                                              PAPER_REDUCTION_PCT, design_preset)
     from kinetosis_ros.flight.plant import westland_lynx_hover
@@ -127,8 +128,9 @@ def build_report(outdir, settings):
     from kinetosis_ros.io.cabin import load_cabin
 
     cabin = load_cabin(settings["cabin"]) if settings.get("cabin") else None
-    _, run, summary, reductions, ceti = afcs.run_presets(
-        "medium", 1.0, settings["seeds"], settings["duration"], desc="report: study", cabin=cabin)
+    _, run, summary, reductions, ceti = comparison.run_presets(
+        "medium", 1.0, settings["seeds"], settings["duration"], desc="report: study", cabin=cabin,
+        progress_bar=progress)
     afcs.plot_fmss_traces(fig("fig09_fmss_time.png"), run)
     doc["study"] = {"presets": summary, "reduction_pct": reductions, "seeds": list(run.seeds),
                     "duration_s": run.duration_s, "turbulence": ceti.table()}
@@ -138,17 +140,12 @@ def build_report(outdir, settings):
         doc["cabin"] = study_seats_document(cabin, run)
         plot_cabin(fig("cabin_fmss_seats.png"), cabin, doc["cabin"])
 
-    rows = []
-    cases = [("light", 1.0), ("medium", 1.0), ("heavy", 1.0)]
-    cases += [("medium", s) for s in settings["sensitivity_scales"]]
-    for level, scale in cases:
-        _, _, s_sum, s_red, s_ceti = afcs.run_presets(level, scale, settings["seeds"],
-                                                      settings["duration"],
-                                                      desc=f"report: {level} x{scale:g}")
-        rows.append({"level": level, "scale": scale,
-                     "lateral_rms_pct": float(s_ceti.rms_pct[1]),
-                     "fmss_final_mean": {n: s_sum[n]["fmss_final_mean"] for n in PRESET_NAMES},
-                     "reduction_pct": s_red})
+    rows = [{"level": row["level"], "scale": row["scale"],
+             "lateral_rms_pct": row["ceti_rms_pct"]["lateral"],
+             "fmss_final_mean": row["fmss_final_mean"], "reduction_pct": row["reduction_pct"]}
+            for row in comparison.turbulence_sensitivity(
+                settings["seeds"], settings["duration"], scales=settings["sensitivity_scales"],
+                progress_bar=progress, desc="report:")]
     doc["sensitivity"] = rows
     plot_turbulence_sensitivity(fig("turbulence_sensitivity.png"), rows, settings["duration"])
 

@@ -11,7 +11,8 @@ import numpy as np
 
 from kinetosis_ros.cli.output import emit_json, progress, sig, wrote
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.cli.afcs import _add_unmodelled_args, _unmodelled_from_args
+from kinetosis_ros.cli.afcs import (_add_unmodelled_args, _unmodelled_from_args,
+                                   study_option_errors)
 from kinetosis_ros.contract import AXES
 from kinetosis_ros.flight.study import DEFAULT_DT_S
 from kinetosis_ros.flight.turbulence import W20_KT
@@ -90,11 +91,12 @@ def problem_from_args(args):
         raise InputError(f"--pm-min must be in [0, 90) deg, got {args.pm_min}")
     unmodelled = _unmodelled_from_args(args)
     free = tuple(a.strip() for a in args.free.split(",") if a.strip())
-    return SynthesisProblem(
-        unmodelled=unmodelled, turbulence=args.turbulence, seeds=args.seeds,
-        duration_s=args.duration, dt_s=args.dt, pm_min_deg=args.pm_min, gm_min_db=args.gm_min,
-        controller=args.controller, free_axes=free, rms_factor=args.rms_factor,
-        model=args.model, maxiter=args.maxiter)
+    with study_option_errors():       # the problem checks; the message names the option
+        return SynthesisProblem(
+            unmodelled=unmodelled, turbulence=args.turbulence, seeds=args.seeds,
+            duration_s=args.duration, dt_s=args.dt, pm_min_deg=args.pm_min,
+            gm_min_db=args.gm_min, controller=args.controller, free_axes=free,
+            rms_factor=args.rms_factor, model=args.model, maxiter=args.maxiter)
 
 
 def cmd_synthesize(args):

@@ -51,6 +51,42 @@ DEFAULT_DURATION_S = 1200.0
 N_PLANT = len(STATE_NAMES)
 
 
+class StudyOptionError(InputError):
+    """A study option out of its range.  ``field`` names it; the message names the fields as
+    the dataclass does, :meth:`message` as the caller spells them (the CLI: its options)."""
+
+    def __init__(self, field, problem):
+        self.field = field
+        self.problem = problem        # may name other fields as {field_name}
+        super().__init__(self.message())
+
+    def message(self, names=None):
+        names = names or {}
+        spelled = {f: names.get(f, f) for f in STUDY_OPTION_FIELDS}
+        return f"{spelled[self.field]} {self.problem.format(**spelled)}"
+
+
+STUDY_OPTION_FIELDS = ("turbulence", "seeds", "duration_s", "dt_s", "scale")
+
+
+def check_study_options(turbulence="medium", seeds=4, duration_s=DEFAULT_DURATION_S,
+                        dt_s=DEFAULT_DT_S, scale=1.0):
+    """The rules every turbulence study's options obey (``study``, ``drb-sweep``, the
+    synthesis problem): one home.  Raises :class:`StudyOptionError`."""
+    from kinetosis_ros.flight.turbulence import W20_KT
+
+    if turbulence not in W20_KT:
+        raise StudyOptionError("turbulence", f"must be one of {', '.join(W20_KT)}, got "
+                                             f"{turbulence!r}")
+    if not (isinstance(seeds, (int, np.integer)) and seeds >= 1):
+        raise StudyOptionError("seeds", f"must be at least 1, got {seeds}")
+    for name, value in (("duration_s", duration_s), ("dt_s", dt_s), ("scale", scale)):
+        if not (math.isfinite(value) and value > 0):
+            raise StudyOptionError(name, f"must be positive, got {value}")
+    if dt_s > duration_s:
+        raise StudyOptionError("dt_s", "must not exceed {duration_s}")
+
+
 @dataclass(frozen=True, eq=False)
 class ClosedLoop:
     """Continuous closed loop ``X' = F X + G n`` with ``X = [x (9), xc, g (CETI gusts)]``.

@@ -76,9 +76,9 @@ from kinetosis_ros.contract import AXES, CONTROL_NAMES, PRESET_NAMES
 from kinetosis_ros.flight.decoupling import falb_wolovich
 from kinetosis_ros.flight.design import CONTROLLER_KIND, ACAHDesign, design_preset
 from kinetosis_ros.flight.plant import westland_lynx_hover
-from kinetosis_ros.flight.study import (DEFAULT_DT_S, DEFAULT_DURATION_S, N_PLANT, closed_loop,
-                                        simulate_fmss)
-from kinetosis_ros.flight.turbulence import W20_KT, ceti_table
+from kinetosis_ros.flight.study import (DEFAULT_DT_S, DEFAULT_DURATION_S, N_PLANT,
+                                        check_study_options, closed_loop, simulate_fmss)
+from kinetosis_ros.flight.turbulence import ceti_table
 
 SYNTHESISED = "synthesised"
 """Name of the synthesised design (also the key of its loop-noise stream in the study)."""
@@ -130,16 +130,7 @@ class SynthesisProblem:
     popsize: int = DE_POPSIZE
 
     def __post_init__(self):
-        if self.turbulence not in W20_KT:
-            raise InputError(f"turbulence must be one of {', '.join(W20_KT)}, got {self.turbulence!r}")
-        if not (isinstance(self.seeds, int) and self.seeds >= 1):
-            raise InputError(f"seeds must be at least 1, got {self.seeds}")
-        for name in ("duration_s", "dt_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise InputError(f"{name} must be positive, got {value}")
-        if self.dt_s > self.duration_s:
-            raise InputError("the sample interval must not exceed the duration")
+        check_study_options(self.turbulence, self.seeds, self.duration_s, self.dt_s)
         if not (0.0 <= self.pm_min_deg < 90.0):
             raise InputError(f"the minimum phase margin must be in [0, 90) deg, got {self.pm_min_deg}")
         if not (math.isfinite(self.gm_min_db) and 0.0 <= self.gm_min_db <= 60.0):
