@@ -6,13 +6,15 @@ trapezoidal PI, and the flight core's exact closed-loop study (Van Loan discreti
 import numpy as np
 import pytest
 import scipy.signal
+from scipy.spatial.transform import Rotation
 
 from kinetosis_ros.contract import PRESET_NAMES
+from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight.acah import Gains
 from kinetosis_ros.flight.design import design_preset
 from kinetosis_ros.flight.plant import westland_lynx_hover
-from kinetosis_ros.flight.sampled import (DiscreteACAH, DiscretePlant, StudyTurbulence,
-                                          simulate_loop)
+from kinetosis_ros.flight.sampled import (DiscreteACAH, DiscretePlant, HoverSensors,
+                                          LockstepWatch, StudyTurbulence, simulate_loop)
 from kinetosis_ros.models.frames import imu_from_body_states
 from kinetosis_ros.models.pipeline import fmss_from_imu
 
@@ -94,3 +96,58 @@ def test_attitude_command_is_held_without_steady_state_error(designs):
         u = law.step(sim.x, r)
         sim.advance(u)
     np.testing.assert_allclose(sim.x[[2, 6, 7, 8]], r, atol=np.radians(0.02))
+
+
+def test_hover_sensors_equal_the_array_paths_of_the_same_loop(designs):
+    """plant_sim's per-sample streams (HoverSensors) against the array versions of the same
+    closed loop (simulate_loop + models.frames): IMU, acceleration, odometry twist, and the
+    position integrated in ENU against a cumulative sum of the rotated body velocity."""
+    design, n, dt = designs["new"], 400, 0.01
+    states, derivs = simulate_loop(design, n, dt, "medium", seed=3)
+    sensors = HoverSensors.lynx(dt, "medium", seed=3)
+    law = DiscreteACAH(design, dt)
+    imu, accel, twist, position = [], [], [], []
+    for _ in range(n):
+        u = law.step(sensors.sim.x, np.zeros(4))
+        p, q, linear, angular = sensors.odometry()
+        position.append(np.array(p))
+        twist.append(np.r_[linear, angular])
+        (s_flu, w_flu, q_imu), (a_lin, a_ang) = sensors.motion(u)
+        imu.append(np.r_[s_flu, w_flu, q_imu])
+        accel.append(np.r_[a_lin, a_ang])
+        assert sensors.advance(u)
+    s_ref, w_ref, q_ref = imu_from_body_states(states, derivs)
+    np.testing.assert_allclose(np.array(imu), np.c_[s_ref, w_ref, q_ref], rtol=1e-12, atol=1e-12)
+    flu = np.array([1.0, -1.0, -1.0])
+    a_frd = derivs[:, 0:3] + np.cross(states[:, 3:6], states[:, 0:3])
+    np.testing.assert_allclose(np.array(accel), np.c_[a_frd * flu, derivs[:, 3:6] * flu],
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.array(twist), np.c_[states[:, 0:3] * flu, states[:, 3:6] * flu],
+                               rtol=0, atol=0)
+    R = Rotation.from_quat(q_ref).as_matrix()                  # FLU -> ENU, per sample
+    v_enu = np.einsum("kij,kj->ki", R, states[:, 0:3] * flu)
+    expected = np.vstack([np.zeros(3), np.cumsum(v_enu * dt, axis=0)[:-1]])
+    np.testing.assert_allclose(np.array(position), expected, rtol=1e-9, atol=1e-12)
+    assert np.abs(np.array(position)).max() > 1e-3           # the turbulence did move it
+
+
+def test_hover_sensors_refuse_a_bad_initial_state_and_level():
+    with pytest.raises(InputError, match="initial_state needs 9 finite"):
+        HoverSensors.lynx(0.01, x0=[0.0] * 8)
+    with pytest.raises(InputError, match="turbulence 'storm'"):
+        HoverSensors.lynx(0.01, "storm")
+
+
+def test_lockstep_watch_resends_every_period_then_gives_up():
+    watch = LockstepWatch(resend_after_s=5.0, timeout_s=12.0)
+    assert watch.poll(100.0) == (False, False, 0.0)           # no request out
+    watch.start(0.0)
+    assert watch.poll(4.9)[:2] == (False, False)
+    assert watch.poll(5.1)[:2] == (True, False)
+    assert watch.poll(6.0)[:2] == (False, False)              # once per period
+    assert watch.poll(10.2)[:2] == (True, False)
+    assert watch.poll(12.5)[:2] == (False, True)
+    watch.answered()
+    assert watch.poll(50.0) == (False, False, 0.0)
+    watch.start(60.0)                                         # next sample: a fresh period
+    assert watch.poll(64.0)[:2] == (False, False)

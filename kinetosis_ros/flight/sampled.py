@@ -3,8 +3,9 @@
 ``kinetosis_ros.flight.study`` simulates the closed loop exactly (Van Loan) in batches; the ROS
 nodes (``plant_sim``, ``acah_controller``) step it one sample per message.  These classes are
 that sampled loop, ROS-free: :class:`HoverSimulation` (zero-order-hold plant + the study's CETI
-turbulence realisation), :class:`DiscreteACAH` (Tustin-discretised control law) and
-:func:`simulate_loop` (both in one process, for tests and for comparing with the study).
+turbulence realisation), :class:`HoverSensors` (what ``plant_sim`` publishes of it: odometry,
+IMU and acceleration in the ROS frames), :class:`DiscreteACAH` (Tustin-discretised control law)
+and :func:`simulate_loop` (both in one process, for tests and for comparing with the study).
 """
 from __future__ import annotations
 
@@ -12,10 +13,13 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from kinetosis_ros.contract import AXES, TURBULENCE_LEVELS
+from kinetosis_ros.contract import AXES, STANDARD_GRAVITY_MPS2, TURBULENCE_LEVELS
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight import study
 from kinetosis_ros.flight.turbulence import ceti_table
+from kinetosis_ros.models.frames import (imu_from_body_state_scalar,
+                                         quaternion_enu_flu_from_euler_scalar,
+                                         rotation_enu_flu_scalar)
 
 
 class DiscretePlant:
@@ -153,6 +157,86 @@ class HoverSimulation:
         self.turbulence.advance()
         self.k += 1
         return self.x
+
+
+class HoverSensors:
+    """The sensor streams of a :class:`HoverSimulation`, one sample at a time, in the ROS frames:
+    ``base_link`` FLU in ``odom`` ENU (REP-103), specific force +g up at rest (REP-145).
+
+    Per sample ``k``: :meth:`odometry` (of ``x_k``, before the input is known), then
+    :meth:`motion` (IMU and acceleration, which depend on ``u_k``), then :meth:`advance` (to
+    ``x_k+1``, the position integrated from the body velocity in ENU).
+    """
+
+    def __init__(self, sim):
+        self.sim = sim
+        self.position_enu = np.zeros(3)
+        self.orientation_xyzw = None     # of x_k: set by odometry(), used by advance()
+
+    @classmethod
+    def lynx(cls, dt_s, turbulence="medium", seed=1, scale=1.0, x0=None):
+        """The Westland Lynx in hover with the study's turbulence (the level is checked by
+        :class:`StudyTurbulence`, the initial state here: InputError)."""
+        from kinetosis_ros.flight.plant import westland_lynx_hover
+
+        if x0 is not None and (len(x0) != 9 or not np.all(np.isfinite(x0))):
+            raise InputError(f"initial_state needs 9 finite numbers, got {list(x0)}")
+        return cls(HoverSimulation(westland_lynx_hover(), dt_s, turbulence, seed, scale, x0))
+
+    def odometry(self):
+        """``(position_enu, orientation_xyzw, linear_velocity_flu, angular_velocity_flu)``."""
+        x = self.sim.x
+        self.orientation_xyzw = quaternion_enu_flu_from_euler_scalar(x[6], x[7], x[8])
+        return (self.position_enu, self.orientation_xyzw, (x[0], -x[1], -x[2]),   # FRD -> FLU
+                (x[3], -x[4], -x[5]))
+
+    def motion(self, u):
+        """``((specific_force_flu, angular_velocity_flu, orientation_xyzw),
+        (linear_acceleration_flu, angular_acceleration_flu))`` of sample k with input ``u``."""
+        x = self.sim.x
+        xdot = self.sim.derivatives(u)
+        imu = imu_from_body_state_scalar(x, xdot, STANDARD_GRAVITY_MPS2)
+        # Kinematic acceleration of base_link in base_link: v_b' + omega x v_b (gravity excluded).
+        a_frd = xdot[0:3] + np.cross(x[3:6], x[0:3])
+        return imu, ((a_frd[0], -a_frd[1], -a_frd[2]), (xdot[3], -xdot[4], -xdot[5]))
+
+    def advance(self, u):
+        """Move to ``x_k+1`` holding ``u``; returns False when the state is no longer finite."""
+        x = self.sim.x
+        R = rotation_enu_flu_scalar(self.orientation_xyzw)
+        v_flu = (x[0], -x[1], -x[2])
+        self.position_enu = self.position_enu + self.sim.dt_s * np.array(
+            [sum(R[i][j] * v_flu[j] for j in range(3)) for i in range(3)])
+        self.sim.advance(u)
+        return bool(np.all(np.isfinite(self.sim.x)))
+
+
+class LockstepWatch:
+    """Lock-step's patience with a missing input, ROS-free: after ``resend_after_s`` without
+    the answer to sample k its request goes out again (a restarted peer never saw it), after
+    ``timeout_s`` the run gives up.  Times are wall-clock seconds (``time.monotonic``)."""
+
+    def __init__(self, resend_after_s, timeout_s):
+        self.resend_after_s = float(resend_after_s)
+        self.timeout_s = float(timeout_s)
+        self.since = None           # when the request for the current sample went out
+        self._resent_after = 0.0
+
+    def start(self, now):
+        self.since, self._resent_after = now, 0.0
+
+    def answered(self):
+        self.since = None
+
+    def poll(self, now):
+        """``(resend, give_up, waited_s)`` at ``now``; nothing while no request is out."""
+        if self.since is None:
+            return False, False, 0.0
+        waited = now - self.since
+        resend = waited > self._resent_after + self.resend_after_s
+        if resend:
+            self._resent_after += self.resend_after_s
+        return resend, waited > self.timeout_s, waited
 
 
 def simulate_loop(design, n_samples, dt_s, turbulence="medium", seed=1, scale=1.0):

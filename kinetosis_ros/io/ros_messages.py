@@ -140,6 +140,46 @@ def _xyzw(q) -> np.ndarray:
     return np.array([q.x, q.y, q.z, q.w], dtype=float)
 
 
+def set_stamp(stamp, ns):
+    """Fill a ``builtin_interfaces/Time`` in place (preallocated messages on the hot paths)."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), NS_PER_S)
+
+
+def set_xyz(v, xyz):
+    """Fill a Vector3 / Point in place."""
+    v.x, v.y, v.z = float(xyz[0]), float(xyz[1]), float(xyz[2])
+
+
+def set_xyzw(q, xyzw):
+    """Fill a Quaternion in place."""
+    q.x, q.y, q.z, q.w = (float(c) for c in xyzw)
+
+
+def fill_odometry(msg, stamp_ns, position_enu, orientation_xyzw, linear_velocity_flu,
+                  angular_velocity_flu):
+    """Fill a preallocated ``nav_msgs/Odometry`` in place (frames set by the caller)."""
+    set_stamp(msg.header.stamp, stamp_ns)
+    set_xyz(msg.pose.pose.position, position_enu)
+    set_xyzw(msg.pose.pose.orientation, orientation_xyzw)
+    set_xyz(msg.twist.twist.linear, linear_velocity_flu)
+    set_xyz(msg.twist.twist.angular, angular_velocity_flu)
+
+
+def fill_imu(msg, stamp_ns, specific_force_flu, angular_velocity_flu, orientation_xyzw):
+    """Fill a preallocated ``sensor_msgs/Imu`` in place (covariances untouched)."""
+    set_stamp(msg.header.stamp, stamp_ns)
+    set_xyzw(msg.orientation, orientation_xyzw)
+    set_xyz(msg.angular_velocity, angular_velocity_flu)
+    set_xyz(msg.linear_acceleration, specific_force_flu)
+
+
+def fill_accel_stamped(msg, stamp_ns, linear, angular):
+    """Fill a preallocated ``geometry_msgs/AccelStamped`` in place."""
+    set_stamp(msg.header.stamp, stamp_ns)
+    set_xyz(msg.accel.linear, linear)
+    set_xyz(msg.accel.angular, angular)
+
+
 def build_vector3(types, xyz):
     x, y, z = (float(c) for c in np.asarray(xyz, dtype=float).reshape(3))
     return types("geometry_msgs/msg/Vector3")(x=x, y=y, z=z)
@@ -338,6 +378,19 @@ def joint_state_to_dict(msg):
     """JointState -> ``(stamp_ns, {name: position})``."""
     positions = np.asarray(msg.position, dtype=float)
     return stamp_to_ns(msg.header.stamp), dict(zip(list(msg.name), positions.tolist()))
+
+
+def controls_from_joint_state(msg, names):
+    """JointState -> ``(stamp_ns, u (len(names),) or None, problem)``: the named channels'
+    positions; None and the reason when one is missing or not finite."""
+    stamp, values = joint_state_to_dict(msg)
+    try:
+        u = np.array([values[name] for name in names], float)
+    except KeyError as exc:
+        return stamp, None, f"controls message without channel {exc}"
+    if not np.all(np.isfinite(u)):
+        return stamp, None, f"non-finite control input at {stamp * 1e-9:.3f} s"
+    return stamp, u, None
 
 
 def build_joint_state(types, stamp_ns, names, positions, velocities=None, efforts=None,

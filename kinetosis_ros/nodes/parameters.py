@@ -86,3 +86,17 @@ def _apply(node, live, params):
             return SetParametersResult(successful=False, reason=f"{param.name}: {exc}")
         applied.append(param.name)
     return SetParametersResult(successful=True)
+
+
+def parse_topic_counts(entries, name):
+    """``['topic:count', ...]`` (a string-array parameter) -> ``{topic: count}``; empty entries
+    are skipped (a ROS string array cannot be empty); InputError naming ``name`` otherwise."""
+    out = {}
+    for entry in entries:
+        if not entry:
+            continue
+        topic, sep, count = entry.rpartition(":")
+        if not sep or not count.isdigit():
+            raise InputError(f"{name} entry {entry!r}: expected 'topic:count'")
+        out[topic] = int(count)
+    return out

@@ -1,75 +1,37 @@
 """``plant_sim`` node: the hover rotorcraft with CETI turbulence, as ROS sensor streams.
 
-Per sample ``k`` (stamp ``t_k``) it publishes
+Per sample ``t_k``: ``odom`` (nav_msgs/Odometry, base_link FLU in odom ENU, REP-103), ``imu``
+(sensor_msgs/Imu, REP-145 specific force), ``accel`` (geometry_msgs/AccelStamped, kinematic,
+gravity excluded) and, in lock-step mode, ``/clock``; the streams and their frames are
+:class:`~kinetosis_ros.flight.sampled.HoverSensors` (ROS-free), the physics is
+:class:`~kinetosis_ros.flight.sampled.HoverSimulation` (the Lynx hover model, zero-order hold,
+the same CETI turbulence realisation per seed as ``kinetosis study``).
 
-* ``/clock`` (``rosgraph_msgs/Clock``, lock-step mode): ``t_k``;
-* ``odom`` (``nav_msgs/Odometry``): pose of ``base_link`` in ``odom`` (ENU, position integrated
-  from the velocities), body twist in ``base_link`` (FLU) -- REP-103;
-* ``imu`` (``sensor_msgs/Imu``, frame ``base_link``): orientation (FLU in ENU), angular rate
-  (FLU) and specific force (REP-145: +g up at rest), from ``x`` and ``x' = A x + B (u + d)``;
-* ``accel`` (``geometry_msgs/AccelStamped``, frame ``base_link``): kinematic acceleration of
-  base_link (gravity excluded) and angular acceleration, FLU.
-
-Timing (parameter ``lockstep``):
-
-* real time (default): a wall-clock timer at ``rate_hz``; the latest control input is held;
-* lock-step: the plant owns time.  It publishes ``/clock`` = ``t_k`` and the odometry of ``x_k``,
-  waits for the ``controls`` message stamped ``t_k`` (from ``acah_controller``), then publishes
-  IMU and acceleration of sample ``k`` (which depend on ``u_k``) and advances to ``k + 1``, as
-  fast as the loop runs.  Deterministic: the same seed gives the same run.
-
-The physics is the flight core (kinetosis_ros.flight): Westland Lynx hover model, sampled with a
-zero-order hold, plus the CETI control-equivalent turbulence added to the plant input -- the
-same realisation per seed as ``kinetosis study`` draws
-(:class:`~kinetosis_ros.flight.sampled.HoverSimulation`,
-:class:`~kinetosis_ros.flight.sampled.StudyTurbulence`).
+Timing (parameter ``lockstep``): real time (default) runs a wall-clock timer at ``rate_hz`` and
+holds the latest control input; lock-step owns time: it publishes ``/clock`` = ``t_k`` and the
+odometry of ``x_k``, waits for the ``controls`` stamped ``t_k`` (``acah_controller``), then
+publishes IMU and acceleration of sample ``k`` (they depend on ``u_k``) and advances, as fast as
+the loop runs -- deterministic: the same seed gives the same run (docs/ros.md).
 """
 from __future__ import annotations
 
 from kinetosis_ros.nodes.signals import startup_guard
 
 with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
-    import sys
     import time
 
     import numpy as np
     from rclpy.node import Node
 
-    from kinetosis_ros.contract import (CONTROL_NAMES, FRAME_BODY, FRAME_WORLD, STANDARD_GRAVITY_MPS2,
-                                        TOPIC_ACCEL, TOPIC_CLOCK, TOPIC_CONTROLS, TOPIC_IMU,
-                                        TOPIC_ODOM, TURBULENCE_LEVELS)
-    from kinetosis_ros.errors import InputError
-    from kinetosis_ros.flight.sampled import HoverSimulation
-    from kinetosis_ros.models.frames import (imu_from_body_state_scalar,
-                                             quaternion_enu_flu_from_euler_scalar,
-                                             rotation_enu_flu_scalar)
+    from kinetosis_ros.contract import (CONTROL_NAMES, FRAME_BODY, FRAME_WORLD, TOPIC_ACCEL,
+                                        TOPIC_CLOCK, TOPIC_CONTROLS, TOPIC_IMU, TOPIC_ODOM,
+                                        TURBULENCE_LEVELS)
+    from kinetosis_ros.flight.sampled import HoverSensors, LockstepWatch
+    from kinetosis_ros.io.ros_messages import (controls_from_joint_state, fill_accel_stamped,
+                                               fill_imu, fill_odometry, set_stamp)
     from kinetosis_ros.nodes.lifecycle import run_node
-    from kinetosis_ros.nodes.parameters import declare
+    from kinetosis_ros.nodes.parameters import declare, parse_topic_counts
     from kinetosis_ros.nodes.qos import reliable_qos
-
-
-def _parse_wait(entries):
-    out = {}
-    for entry in entries:
-        if not entry:
-            continue
-        topic, sep, count = entry.rpartition(":")
-        if not sep or not count.isdigit():
-            raise InputError(f"wait_subscribers entry {entry!r}: expected 'topic:count'")
-        out[topic] = int(count)
-    return out
-
-
-def _set_stamp(stamp, t_ns):
-    stamp.sec, stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
-
-
-def _set_xyz(v, xyz):
-    v.x, v.y, v.z = float(xyz[0]), float(xyz[1]), float(xyz[2])
-
-
-def _set_xyzw(v, xyzw):
-    v.x, v.y, v.z, v.w = (float(c) for c in xyzw)
 
 
 class PlantSim(Node):
@@ -91,9 +53,9 @@ class PlantSim(Node):
         x0 = declare(self, "initial_state", [0.0] * 9, "initial perturbation state u v w p q r "
                      "phi theta psi (FRD, m/s, rad/s, rad)")
         depth = declare(self, "qos_depth", 1000, "publisher queue depth", low=1, high=100000)
-        self.wait = _parse_wait(declare(self, "wait_subscribers", [""], "lock-step start: "
-                                        "'topic:count' entries, wait until each of these own "
-                                        "topics has that many matched subscriptions"))
+        self.wait = parse_topic_counts(declare(
+            self, "wait_subscribers", [""], "lock-step start: 'topic:count' entries, wait until "
+            "each of these own topics has that many matched subscriptions"), "wait_subscribers")
         self.lockstep_timeout_s = declare(self, "lockstep_timeout_s", 30.0, "lock-step: give "
                                           "up when a control input is this late (wall s)",
                                           low=0.1, high=3600.0)
@@ -107,23 +69,16 @@ class PlantSim(Node):
                                           low=0.01, high=3600.0)
         self._last_controls_wall = None
         self.interrupted_by = None      # the signal that cut a run with a duration short
-        if self.turbulence not in TURBULENCE_LEVELS:
-            raise InputError(f"turbulence {self.turbulence!r}: use {TURBULENCE_LEVELS}")
-        if len(x0) != 9 or not np.all(np.isfinite(x0)):
-            raise InputError(f"initial_state needs 9 finite numbers, got {list(x0)}")
+        self.dt_s = 1.0 / self.rate_hz
+        self.dt_ns = int(round(self.dt_s * 1e9))
+        self.sensors = HoverSensors.lynx(self.dt_s, self.turbulence, self.seed, scale, x0)
 
         from geometry_msgs.msg import AccelStamped
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Imu, JointState
 
-        from kinetosis_ros.flight.plant import westland_lynx_hover
-        self.dt_s = 1.0 / self.rate_hz
-        self.dt_ns = int(round(self.dt_s * 1e9))
-        self.sim = HoverSimulation(westland_lynx_hover(), self.dt_s, self.turbulence, self.seed,
-                                   scale, x0)
         self.n_samples = int(round(self.duration_s * self.rate_hz)) + 1 if self.duration_s else 0
-        self.position_enu = np.zeros(3)
         self.u = np.zeros(4)            # latest control input, % (held in real time)
         self.k = 0
         self.t0_ns = None
@@ -147,7 +102,7 @@ class PlantSim(Node):
         if self.lockstep:
             self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, qos)
             self.publishers_by_topic[TOPIC_CLOCK.lstrip("/")] = self.pub_clock
-        self._waiting_since = None
+        self.watch = LockstepWatch(self.resend_after_s, self.lockstep_timeout_s)
         self._start_timer = self.create_timer(0.02, self.on_start_timer)
         self.get_logger().info(
             f"{'lock-step' if self.lockstep else 'real-time'} at {self.rate_hz:g} Hz, "
@@ -157,52 +112,28 @@ class PlantSim(Node):
     # -- one sample ---------------------------------------------------------------------------
     def publish_state(self, t_ns):
         """Odometry of x_k (does not depend on u_k)."""
-        x = self.sim.x
-        self._q = quaternion_enu_flu_from_euler_scalar(x[6], x[7], x[8])
-        m = self._msg_odom
-        _set_stamp(m.header.stamp, t_ns)
-        _set_xyz(m.pose.pose.position, self.position_enu)
-        _set_xyzw(m.pose.pose.orientation, self._q)
-        _set_xyz(m.twist.twist.linear, (x[0], -x[1], -x[2]))    # FRD -> FLU
-        _set_xyz(m.twist.twist.angular, (x[3], -x[4], -x[5]))
-        self.pub_odom.publish(m)
+        fill_odometry(self._msg_odom, t_ns, *self.sensors.odometry())
+        self.pub_odom.publish(self._msg_odom)
 
     def publish_motion_and_advance(self, t_ns):
         """IMU and acceleration of sample k with input u_k, then x_{k+1}."""
-        x = self.sim.x
-        xdot = self.sim.derivatives(self.u)
-        s_flu, w_flu, q = imu_from_body_state_scalar(x, xdot, STANDARD_GRAVITY_MPS2)
-        imu = self._msg_imu
-        _set_stamp(imu.header.stamp, t_ns)
-        _set_xyzw(imu.orientation, q)
-        _set_xyz(imu.angular_velocity, w_flu)
-        _set_xyz(imu.linear_acceleration, s_flu)
-        self.pub_imu.publish(imu)
-        # Kinematic acceleration of base_link in base_link: v_b' + omega x v_b (gravity excluded).
-        a_frd = xdot[0:3] + np.cross(x[3:6], x[0:3])
-        acc = self._msg_accel
-        _set_stamp(acc.header.stamp, t_ns)
-        _set_xyz(acc.accel.linear, (a_frd[0], -a_frd[1], -a_frd[2]))
-        _set_xyz(acc.accel.angular, (xdot[3], -xdot[4], -xdot[5]))
-        self.pub_accel.publish(acc)
-        R = rotation_enu_flu_scalar(self._q)
-        v_flu = (x[0], -x[1], -x[2])
-        self.position_enu = self.position_enu + self.dt_s * np.array(
-            [sum(R[i][j] * v_flu[j] for j in range(3)) for i in range(3)])
-        self.sim.advance(self.u)
+        (s_flu, w_flu, q), (linear, angular) = self.sensors.motion(self.u)
+        fill_imu(self._msg_imu, t_ns, s_flu, w_flu, q)
+        self.pub_imu.publish(self._msg_imu)
+        fill_accel_stamped(self._msg_accel, t_ns, linear, angular)
+        self.pub_accel.publish(self._msg_accel)
+        finite = self.sensors.advance(self.u)
         self.k += 1
-        if not np.all(np.isfinite(self.sim.x)):
+        if not finite:
             self.fail(f"plant state diverged at sample {self.k}")
         if self.n_samples and self.k >= self.n_samples:
             self.finish()
 
     @property
     def exit_code(self):
-        """1 when the simulation failed (diverged, lock-step input missing); 128 + signal
-        (130 SIGINT, 143 SIGTERM, the shell's convention) when a run with a duration was
-        interrupted before its end, so that a supervisor (``kinetosis graph``) tells a
-        cut-short run from a complete one; else 0 (also when a run without duration is
-        stopped)."""
+        """1: failed (diverged, lock-step input missing); 128 + signal (the shell's convention):
+        a run with a duration interrupted before its end (``kinetosis graph`` tells it from a
+        complete one); else 0."""
         if self.failed:
             return 1
         if self.interrupted_by is not None:
@@ -233,10 +164,8 @@ class PlantSim(Node):
 
     # -- lock-step ----------------------------------------------------------------------------
     def on_start_timer(self):
-        """Start once the peers in ``wait_subscribers`` are matched (no sample goes unheard).
-
-        Lock-step also needs the controller: its odometry must have a subscriber.
-        """
+        """Start once the peers in ``wait_subscribers`` are matched (no sample goes unheard);
+        lock-step also needs the controller (a subscriber of the odometry)."""
         ready = all(pub.get_subscription_count() >= self.wait.get(topic, 0)
                     for topic, pub in self.publishers_by_topic.items())
         if self.lockstep:
@@ -254,43 +183,32 @@ class PlantSim(Node):
 
     def start_sample(self):
         t_ns = self.stamp_ns(self.k)
-        _set_stamp(self._msg_clock.clock, t_ns)
+        set_stamp(self._msg_clock.clock, t_ns)
         self.pub_clock.publish(self._msg_clock)
         self.publish_state(t_ns)
-        self._waiting_since = time.monotonic()
-        self._resent_after = 0.0
+        self.watch.start(time.monotonic())
         if self._watchdog is None:
             self._watchdog = self.create_timer(1.0, self.on_watchdog)
 
     _watchdog = None
 
     def on_watchdog(self):
-        if self.done or self._waiting_since is None:
+        if self.done:
             return
-        waited = time.monotonic() - self._waiting_since
-        if waited > self._resent_after + self.resend_after_s:
-            # A controller restarted since odometry k went out never saw it (volatile QoS):
-            # send sample k again so that the loop recovers.
-            self._resent_after += self.resend_after_s
+        resend, give_up, waited = self.watch.poll(time.monotonic())
+        if resend:      # a controller restarted since odometry k went out never saw it
             self.get_logger().warning(f"no control input for sample {self.k} after "
                                       f"{waited:.1f} s: odometry sent again")
             self.pub_clock.publish(self._msg_clock)
             self.pub_odom.publish(self._msg_odom)
-        if waited > self.lockstep_timeout_s:
+        if give_up:
             self.fail(f"no control input for sample {self.k} (t = {self.stamp_ns(self.k) * 1e-9:.3f}"
                       f" s) within {self.lockstep_timeout_s:g} s: is acah_controller running?")
 
     def on_controls(self, msg):
-        from kinetosis_ros.io.ros_messages import joint_state_to_dict
-
-        stamp, values = joint_state_to_dict(msg)
-        try:
-            u = np.array([values[name] for name in CONTROL_NAMES], float)
-        except KeyError as exc:
-            self.get_logger().error(f"controls message without channel {exc}; ignored")
-            return
-        if not np.all(np.isfinite(u)):
-            self.get_logger().error(f"non-finite control input at {stamp * 1e-9:.3f} s; ignored")
+        stamp, u, problem = controls_from_joint_state(msg, CONTROL_NAMES)
+        if problem:
+            self.get_logger().error(f"{problem}; ignored")
             return
         if not self.lockstep:
             self.u = u
@@ -301,7 +219,7 @@ class PlantSim(Node):
         if self.done or self.t0_ns is None or stamp != self.stamp_ns(self.k):
             return  # a stale or foreign input: lock-step only takes the one for sample k
         self.u = u
-        self._waiting_since = None
+        self.watch.answered()
         self.publish_motion_and_advance(stamp)
         if not self.done:
             self.start_sample()
