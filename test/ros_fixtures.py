@@ -188,3 +188,90 @@ def ros2_cli(tmp_path_factory):
     if not ros2.exists():
         pytest.skip(f"pip installed ros2cli but {ros2} does not exist")
     return ros2
+
+
+# ---------------------------------------------------------------------------------------------
+# The live estimator over DDS, fed IMU samples by the test (test_nodes_estimator, _cabin, _in1)
+# ---------------------------------------------------------------------------------------------
+class EstimatorFeed:
+    """A ``kinetosis_estimator`` process on the test's domain (reliable input, 100 Hz nominal,
+    plus the test's parameters) and an in-process node that publishes IMU samples to it and
+    collects what it publishes: topics by :meth:`collect`, ``/diagnostics`` from
+    :meth:`publish` on (subscribed last: the executor then takes the outputs of a period before
+    its diagnostics, as the tests' predicates expect)."""
+
+    def __init__(self, processes, context, node_name, params):
+        from rclpy.node import Node
+        from sensor_msgs.msg import Imu
+
+        from kinetosis_ros.nodes.qos import reliable_qos
+
+        args = ["--ros-args", "-p", "input_qos:=reliable", "-p", "sample_rate_hz:=100.0"]
+        for name, value in params.items():
+            args += ["-p", f"{name}:={value}"]
+        self.process = processes.python_module("kinetosis_ros.nodes.kinetosis_estimator", *args,
+                                               name="kinetosis_estimator")
+        self.node = Node(node_name, context=context)
+        self.pub = self.node.create_publisher(Imu, "imu", reliable_qos(1000))
+        self.diags = []
+
+    def collect(self, topic, on_message=None):
+        """Every ``geometry_msgs/Vector3Stamped`` on ``topic`` by header stamp (ns), or handed
+        to ``on_message``; returns the dict it fills."""
+        from geometry_msgs.msg import Vector3Stamped
+
+        from kinetosis_ros.io.ros_messages import stamp_to_ns
+        from kinetosis_ros.nodes.qos import reliable_qos
+
+        book = {}
+        callback = on_message or (lambda msg: book.__setitem__(stamp_to_ns(msg.header.stamp),
+                                                               msg))
+        self.node.create_subscription(Vector3Stamped, topic, callback, reliable_qos(1000))
+        return book
+
+    def publish(self, stamps, s, w, q, frame_id="base_link"):
+        """Subscribe to ``/diagnostics``, wait until the estimator subscribes, then publish
+        every sample (a burst)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from kinetosis_ros.io.ros_messages import build_imu, rclpy_types
+        from kinetosis_ros.nodes.qos import reliable_qos
+
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append,
+                                      reliable_qos(100))
+        assert spin_until(self.node, lambda: self.pub.get_subscription_count() >= 1, 30.0), \
+            self.process.log()
+        types = rclpy_types()
+        for k in range(len(stamps)):
+            self.pub.publish(build_imu(types, int(stamps[k]), frame_id, q[k], w[k], s[k]))
+        return types
+
+    def status(self, name, level=None):
+        """The values of the newest ``/diagnostics`` status called ``name`` (at ``level``)."""
+        from kinetosis_ros.io.ros_messages import level_to_int
+
+        for d in reversed(self.diags):
+            for st in d.status:
+                if st.name == name and (level is None or level_to_int(st.level) == level):
+                    return {kv.key: kv.value for kv in st.values}
+        return None
+
+    def spin_until(self, predicate, timeout_s):
+        return spin_until(self.node, predicate, timeout_s)
+
+
+@pytest.fixture
+def estimator_feed(ros_processes, rclpy_context):
+    """``estimator_feed(node_name, **params)`` -> :class:`EstimatorFeed`; its node is destroyed
+    and the estimator stopped at teardown."""
+    feeds = []
+
+    def start(node_name, **params):
+        feeds.append(EstimatorFeed(ros_processes, rclpy_context, node_name, params))
+        return feeds[-1]
+
+    try:
+        yield start
+    finally:
+        for feed in feeds:
+            feed.node.destroy_node()

@@ -3,7 +3,8 @@ offline seat path (:class:`kinetosis_ros.models.cabin.CabinStream` on the whole 
 real DDS too; a bad cabin file stops the node with exit 2 and the key named."""
 import numpy as np
 
-from ros_fixtures import rclpy_context, ros_domain, ros_env, ros_processes, spin_until  # noqa: F401
+from ros_fixtures import (estimator_feed, rclpy_context, ros_domain, ros_env,  # noqa: F401
+                          ros_processes)
 
 from kinetosis_ros.io.cabin import load_cabin
 from kinetosis_ros.models.cabin import CabinStream
@@ -47,52 +48,26 @@ def test_streaming_estimator_seats_equal_the_offline_seats():
     assert name == cabin.names[int(np.argmax(expected["nonlinear"].fmss[:, -1]))]
 
 
-def test_estimator_node_publishes_every_seat_and_the_worst_in_diagnostics(ros_processes,
-                                                                          rclpy_context):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import Vector3Stamped
-    from rclpy.node import Node
-    from sensor_msgs.msg import Imu
-
+def test_estimator_node_publishes_every_seat_and_the_worst_in_diagnostics(estimator_feed):
     from kinetosis_ros.contract import seat_topic
-    from kinetosis_ros.io.ros_messages import (DIAG_OK, build_imu, level_to_int, rclpy_types,
-                                               stamp_to_ns)
-    from kinetosis_ros.nodes.qos import reliable_qos
+    from kinetosis_ros.io.ros_messages import DIAG_OK
 
-    est = ros_processes.python_module(
-        "kinetosis_ros.nodes.kinetosis_estimator", "--ros-args", "-p", "input_qos:=reliable",
-        "-p", "sample_rate_hz:=100.0", "-p", "diagnostics_period_s:=0.5",
-        "-p", f"cabin_file:={CABIN}", "-p", "seat_period_s:=0.1", name="kinetosis_estimator")
+    feed = estimator_feed("test_cabin_source", diagnostics_period_s=0.5, cabin_file=CABIN,
+                          seat_period_s=0.1)
+    est, diags = feed.process, feed.diags
     n = 600
     stamps, s, w, q = pitch_and_heave_motion(n)
     cabin, expected = _offline_seats(s, w, q)
-    node = Node("test_cabin_source", context=rclpy_context)
-    pub = node.create_publisher(Imu, "imu", reliable_qos(1000))
-    seats = {}
-    diags = []
-    for i, seat in enumerate(cabin.names):
-        for m in ("nonlinear", "linear"):
-            def on_seat(msg, key=(seat, m)):
-                seats.setdefault(key, {})[stamp_to_ns(msg.header.stamp)] = msg
-            node.create_subscription(Vector3Stamped, seat_topic(seat, m), on_seat,
-                                     reliable_qos(1000))
-    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, reliable_qos(100))
-    assert spin_until(node, lambda: pub.get_subscription_count() >= 1, 30.0), est.log()
-    types = rclpy_types()
-    for k in range(n):
-        pub.publish(build_imu(types, int(stamps[k]), "base_link", q[k], w[k], s[k]))
+    seats = {(seat, m): feed.collect(seat_topic(seat, m))
+             for seat in cabin.names for m in ("nonlinear", "linear")}
+    feed.publish(stamps, s, w, q)
 
     def cabin_status():
-        for d in reversed(diags):
-            for st in d.status:
-                if (st.name == "kinetosis_estimator: cabin"
-                        and level_to_int(st.level) == DIAG_OK):
-                    return {kv.key: kv.value for kv in st.values}
-        return None
+        return feed.status("kinetosis_estimator: cabin", DIAG_OK)
 
     expected_msgs = (n - 1) // 10   # one per 0.1 s of stamps after the first period
-    assert spin_until(node, lambda: all(len(seats.get((seat, "nonlinear"), {})) >= expected_msgs
-                                        for seat in cabin.names) and cabin_status(), 60.0), (
+    assert feed.spin_until(lambda: all(len(seats.get((seat, "nonlinear"), {})) >= expected_msgs
+                                       for seat in cabin.names) and cabin_status(), 60.0), (
         {k: len(v) for k, v in seats.items()}, [st.name for d in diags[-1:] for st in d.status],
         est.log())
     index = {int(t): i for i, t in enumerate(stamps)}
@@ -119,7 +94,6 @@ def test_estimator_node_publishes_every_seat_and_the_worst_in_diagnostics(ros_pr
     assert f"cabin: worst seat {status['worst_seat']}" in text
     for seat in cabin.names:
         assert seat in text
-    node.destroy_node()
 
 
 def test_bad_cabin_file_stops_the_node_with_exit_2(ros_processes, tmp_path):

@@ -6,7 +6,8 @@ array (kinetosis_ros.models.pipeline.fmss_from_imu).
 import numpy as np
 import pytest
 
-from ros_fixtures import rclpy_context, ros_domain, ros_env, ros_processes, spin_until  # noqa: F401
+from ros_fixtures import (estimator_feed, rclpy_context, ros_domain, ros_env,  # noqa: F401
+                          ros_processes, spin_until)
 
 from kinetosis_ros.models.frames import imu_from_body_states
 from kinetosis_ros.models.pipeline import fmss_from_imu
@@ -16,40 +17,24 @@ DT = 0.01
 T0_NS = 5_000_000_000
 
 
-def test_estimator_node_over_dds_matches_offline_and_reports_nan(ros_processes, rclpy_context):
+def test_estimator_node_over_dds_matches_offline_and_reports_nan(estimator_feed):
     """The node's FMSS on 600 IMU messages equals the offline run; one NaN is diagnosed."""
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import Vector3Stamped
-    from rclpy.node import Node
-    from sensor_msgs.msg import Imu
+    from kinetosis_ros.io.ros_messages import build_imu, stamp_to_ns
 
-    from kinetosis_ros.io.ros_messages import build_imu, rclpy_types
-    from kinetosis_ros.io.ros_messages import stamp_to_ns
-    from kinetosis_ros.nodes.qos import reliable_qos
-
-    est = ros_processes.python_module(
-        "kinetosis_ros.nodes.kinetosis_estimator", "--ros-args", "-p", "input_qos:=reliable",
-        "-p", "sample_rate_hz:=100.0", "-p", "diagnostics_period_s:=0.2",
-        name="kinetosis_estimator")
+    feed = estimator_feed("test_imu_source", diagnostics_period_s=0.2)
+    est, diags = feed.process, feed.diags
     n = 600
     stamps, s, w, q = pitch_and_heave_motion(n)
-    node = Node("test_imu_source", context=rclpy_context)
-    pub = node.create_publisher(Imu, "imu", reliable_qos(1000))
-    fmss, diags = {}, []
+    fmss = {}
     frame_ids = set()
 
     def on_fmss(m):
         fmss[stamp_to_ns(m.header.stamp)] = m.vector.x
         frame_ids.add(m.header.frame_id)
-    node.create_subscription(Vector3Stamped, "kinetosis/fmss/nonlinear", on_fmss,
-                             reliable_qos(1000))
-    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, reliable_qos(100))
-    assert spin_until(node, lambda: pub.get_subscription_count() >= 1, 30.0), est.log()
-    types = rclpy_types()
-    for k in range(n):
-        pub.publish(build_imu(types, int(stamps[k]), "base_link", q[k], w[k], s[k]))
+    feed.collect("kinetosis/fmss/nonlinear", on_fmss)
+    types = feed.publish(stamps, s, w, q)
     nan = build_imu(types, int(stamps[-1]) + 10**7, "base_link", q[0], w[0], s[0] * np.nan)
-    pub.publish(nan)
+    feed.pub.publish(nan)
 
     def nan_reported():
         for d in diags:
@@ -60,12 +45,11 @@ def test_estimator_node_over_dds_matches_offline_and_reports_nan(ros_processes, 
                         return True
         return False
 
-    assert spin_until(node, lambda: len(fmss) >= n and nan_reported(), 60.0), est.log()
+    assert feed.spin_until(lambda: len(fmss) >= n and nan_reported(), 60.0), est.log()
     assert frame_ids == {"base_link"}     # the node publishes serialised bytes: check the header
     offline = fmss_from_imu(s, w, q, DT).fmss
     online = np.array([fmss[int(t)] for t in stamps])
     np.testing.assert_allclose(online, offline, rtol=1e-9, atol=1e-12)
-    node.destroy_node()
 
 
 @pytest.mark.parametrize("executor", ["auto", "single_threaded"])

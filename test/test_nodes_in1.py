@@ -4,7 +4,8 @@ one offline IN1 run on the same IMU samples, in the core and over real DDS on
 publish every sample."""
 import numpy as np
 
-from ros_fixtures import rclpy_context, ros_domain, ros_env, ros_processes, spin_until  # noqa: F401
+from ros_fixtures import (estimator_feed, rclpy_context, ros_domain, ros_env,  # noqa: F401
+                          ros_processes)
 
 from kinetosis_ros.models.frames import head_inputs_from_imu
 from kinetosis_ros.models.parameters import IN1Params
@@ -48,53 +49,29 @@ def test_streaming_estimator_in1_chunks_equal_one_offline_run():
     assert core.live_in1.last[1] == seen[-1]["msi_pct"][-1]
 
 
-def test_estimator_node_publishes_in1_msi_equal_to_offline(ros_processes, rclpy_context):
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import Vector3Stamped
-    from rclpy.node import Node
-    from sensor_msgs.msg import Imu
-
+def test_estimator_node_publishes_in1_msi_equal_to_offline(estimator_feed):
     from kinetosis_ros.contract import IN1_MODEL, model_topic, score_topic
-    from kinetosis_ros.io.ros_messages import (DIAG_OK, build_imu, level_to_int, rclpy_types,
-                                               stamp_to_ns)
-    from kinetosis_ros.nodes.qos import reliable_qos
+    from kinetosis_ros.io.ros_messages import DIAG_OK
 
-    est = ros_processes.python_module(
-        "kinetosis_ros.nodes.kinetosis_estimator", "--ros-args", "-p", "input_qos:=reliable",
-        "-p", "sample_rate_hz:=100.0", "-p", "diagnostics_period_s:=0.5",
-        "-p", "models:=[nonlinear,in1]", "-p", "seat_period_s:=0.1",
-        name="kinetosis_estimator")
+    feed = estimator_feed("test_in1_source", diagnostics_period_s=0.5,
+                          models="[nonlinear,in1]", seat_period_s=0.1)
+    est = feed.process
     n = 600
     stamps, s, w, q = pitch_and_heave_motion(n)
     expected, norm, drive = _offline_in1(s, w, q)
-    node = Node("test_in1_source", context=rclpy_context)
-    pub = node.create_publisher(Imu, "imu", reliable_qos(1000))
-    msi, conflict, fmss, diags = {}, {}, {}, []
-    for topic, book in ((score_topic(IN1_MODEL), msi), (model_topic("conflict", IN1_MODEL),
-                                                        conflict),
-                        ("kinetosis/fmss/nonlinear", fmss)):
-        node.create_subscription(
-            Vector3Stamped, topic,
-            lambda msg, book=book: book.__setitem__(stamp_to_ns(msg.header.stamp), msg),
-            reliable_qos(1000))
-    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, reliable_qos(100))
-    assert spin_until(node, lambda: pub.get_subscription_count() >= 1, 30.0), est.log()
-    types = rclpy_types()
-    for k in range(n):
-        pub.publish(build_imu(types, int(stamps[k]), "base_link", q[k], w[k], s[k]))
+    msi = feed.collect(score_topic(IN1_MODEL))
+    conflict = feed.collect(model_topic("conflict", IN1_MODEL))
+    fmss = feed.collect("kinetosis/fmss/nonlinear")
+    feed.publish(stamps, s, w, q)
 
     def in1_status():
-        for d in reversed(diags):
-            for st in d.status:
-                if st.name == "kinetosis_estimator: msi in1" and level_to_int(st.level) == DIAG_OK:
-                    return {kv.key: kv.value for kv in st.values}
-        return None
+        return feed.status("kinetosis_estimator: msi in1", DIAG_OK)
 
     # IN1 runs every 0.1 s of stamps after the first period: all but the last partial chunk
     expected_msgs = (n - 1) // 10 * 10
     # (both IN1 topics complete: the last chunk's two messages travel on different writers)
-    assert spin_until(node, lambda: len(msi) >= expected_msgs and len(fmss) >= n
-                      and set(conflict) == set(msi) and in1_status(), 60.0), \
+    assert feed.spin_until(lambda: len(msi) >= expected_msgs and len(fmss) >= n
+                           and set(conflict) == set(msi) and in1_status(), 60.0), \
         (len(msi), len(fmss), est.log())
     assert len(fmss) == n          # the paper's model: every sample, as before
     index = {int(t): i for i, t in enumerate(stamps)}
@@ -111,7 +88,6 @@ def test_estimator_node_publishes_in1_msi_equal_to_offline(ros_processes, rclpy_
     status = in1_status()
     k = index[int(round(float(status["stamp_s"]) * 1e9 / 1e6)) * 1_000_000]
     np.testing.assert_allclose(float(status["msi_pct"]), expected.msi_pct[k], rtol=1e-6)
-    node.destroy_node()
 
 
 def test_unknown_model_stops_the_node_with_exit_2(ros_processes):
