@@ -3,10 +3,14 @@ simulated time, watched from outside.
 
 * memory: the resident set of every node process, sampled once a second (/proc), must stay
   flat after warm-up (the last quarter's median within 5 % + 8 MiB of the second quarter's);
-* latency: the loop's speed (simulated seconds per wall second, from the /clock arrivals an
-  independent subscriber logs) must not fall (last quarter >= 0.7 x the second quarter's;
-  the machine is shared, so a ratio within one run), and the estimator's callback p99 from
-  its own diagnostics must not grow (last quarter <= 2 x the second quarter's + 0.5 ms);
+* latency: the work the graph does per simulated second (CPU seconds of all node processes,
+  /proc, per simulated second from the /clock arrivals an independent subscriber logs) must not
+  grow (last quarter <= 1.25 x the second quarter's), and the estimator's callback p99 from its
+  own diagnostics must not grow (last quarter <= 2 x the second quarter's + 0.5 ms).  The
+  loop's wall speed (simulated seconds per wall second) is reported with each quarter's load
+  average, not checked: on a shared 2-core machine it follows the other jobs (the first 2 h
+  run fell from 1.87x to 1.22x real time while the load rose from ~10 to ~15, with 0 lost and
+  flat memory), the CPU per simulated second does not;
 * no message lost: every per-sample topic is in the bag with exactly one message per sample.
 
 CI runs ``KINETOSIS_SOAK_S`` (default 120) simulated seconds; the full 2 h soak is
@@ -64,6 +68,15 @@ def rss_mib(pid):
     return None
 
 
+def cpu_s(pid):
+    """User + system CPU seconds of process ``pid`` (None when it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def quarters(values):
     """Medians of the second and the last quarter of a series."""
     v = np.asarray(values, float)
@@ -91,6 +104,7 @@ def test_soak_lockstep_graph_flat_memory_no_latency_growth_no_loss(tmp_path):
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     rss = {name: [] for name in NODES}
+    samples = []             # (sim s, CPU s of all nodes, load average) once a second
     t0 = time.monotonic()
     proc = subprocess.Popen(
         [sys.executable, "-m", "kinetosis_ros.cli.main", "graph", "--lockstep", "--duration",
@@ -103,10 +117,14 @@ def test_soak_lockstep_graph_flat_memory_no_latency_growth_no_loss(tmp_path):
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() >= next_sample:
                 next_sample += 1.0
-                for name, pid in node_pids(domain).items():
+                pids = node_pids(domain)
+                for name, pid in pids.items():
                     value = rss_mib(pid)
                     if value is not None:
                         rss[name].append(value)
+                cpu = [cpu_s(pid) for pid in pids.values()]
+                if clock_arrivals and len(pids) == len(NODES) and None not in cpu:
+                    samples.append((clock_arrivals[-1][1], sum(cpu), os.getloadavg()[0]))
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -131,6 +149,12 @@ def test_soak_lockstep_graph_flat_memory_no_latency_growth_no_loss(tmp_path):
     assert len(a) > 0.9 * n, (len(a), n)
     q = len(a) // 4
     speed = [(a[i + q - 1, 1] - a[i, 1]) / (a[i + q - 1, 0] - a[i, 0]) for i in (q, 3 * q)]
+    # Work per simulated second (CPU s / sim s) and the load, per quarter of the samples
+    c = np.array(samples)
+    assert len(c) >= 8, len(c)
+    k = len(c) // 4
+    cpu_per_sim = [(c[i + k - 1, 1] - c[i, 1]) / (c[i + k - 1, 0] - c[i, 0]) for i in (k, 3 * k)]
+    load = [float(np.mean(c[i:i + k, 2])) for i in (k, 3 * k)]
     # Estimator callback p99 from the bag's diagnostics
     from rosbags.highlevel import AnyReader
 
@@ -144,11 +168,13 @@ def test_soak_lockstep_graph_flat_memory_no_latency_growth_no_loss(tmp_path):
     p99_q = quarters(p99)
     detail = (f"{SOAK_S:g} s simulated in {wall_s:.0f} s wall; RSS MiB (2nd -> last quarter) "
               + ", ".join(f"{k} {v[0]:.0f}->{v[1]:.0f}" for k, v in memory.items())
-              + f"; loop speed {speed[0]:.2f}x -> {speed[1]:.2f}x real time; estimator "
+              + f"; CPU per simulated s {cpu_per_sim[0]:.3f} -> {cpu_per_sim[1]:.3f} s"
+              + f"; loop speed {speed[0]:.2f}x -> {speed[1]:.2f}x real time at load "
+              f"{load[0]:.1f} -> {load[1]:.1f}; estimator "
               f"callback p99 {p99_q[0]:.2f} -> {p99_q[1]:.2f} ms; lost per topic "
               f"{sum(lost.values())}; load {os.getloadavg()[0]:.1f}")
     flat = all(last <= 1.05 * second + 8.0 for second, last in memory.values())
-    steady = speed[1] >= 0.7 * speed[0] and p99_q[1] <= 2.0 * p99_q[0] + 0.5
+    steady = cpu_per_sim[1] <= 1.25 * cpu_per_sim[0] and p99_q[1] <= 2.0 * p99_q[0] + 0.5
     record_case("soak", f"lock-step graph {SOAK_S:g} s simulated",
                  flat and steady and not any(lost.values()), sum(lost.values()), detail)
     print(detail)
