@@ -334,6 +334,40 @@ def test_synthesize_in1_meets_its_constraints_and_beats_the_presets_under_in1(tm
     assert d["fmss_final_mean"] > 0          # the paper model's FMSS of the same design too
 
 
+def test_pareto_fronts_span_the_trade_off(tmp_path):
+    """--pareto on a short problem: the activity front (epsilon constraint on the free axes'
+    controls) reaches below `new`'s rms and up to the limit, every point meets its limit, a
+    looser limit is never worse; the PM front likewise; the study confirms every point; the
+    figure and the table are written."""
+    out = _run(tmp_path, "--delay", "0.1", "--actuator-bandwidth", "40", "--seeds", "1",
+               "--duration", "300", "--maxiter", "4", "--pareto", "front.png", "--json")
+    assert out.returncode == 0, out.stderr[-3000:]
+    front = json.loads(out.stdout)["pareto"]
+    assert front["activity_controls"] == ["lateral", "longitudinal"]
+    act = [r for r in front["activity"] if r["score_surrogate"] is not None]
+    assert act and min(r["max_rms_ratio"] for r in act) < 0.9       # well below `new`'s rms
+    assert max(r["rms_factor"] for r in act) == 2.0
+    for r in act:
+        assert r["max_rms_ratio"] <= r["rms_factor"] * (1 + 1e-9)
+        assert r["score_study"] > 0
+    scores = [r["score_surrogate"] for r in act]                     # rising limits
+    assert all(b <= a * (1 + 1e-12) for a, b in zip(scores, scores[1:]))
+    assert scores[0] > scores[-1]                                    # a trade-off, not flat
+    for r in front["activity"]:
+        if r["score_surrogate"] is None:
+            assert r["binding"]
+    pm = [r for r in front["phase_margin"] if r["score_surrogate"] is not None]
+    assert len(pm) >= 3 and pm[-1]["pm_min_deg"] >= 65.0
+    for r in pm:
+        assert r["min_pm_deg"] >= r["pm_min_deg"] - 1e-6
+    pm_scores = [r["score_surrogate"] for r in pm]
+    assert all(b >= a * (1 - 1e-12) for a, b in zip(pm_scores, pm_scores[1:]))
+    assert (tmp_path / "front.png").stat().st_size > 10_000
+    table = (tmp_path / "front.csv").read_text().splitlines()
+    assert table[0].startswith("front,limit,score_surrogate,score_study")
+    assert len(table) == 1 + len(front["activity"]) + len(front["phase_margin"])
+
+
 @pytest.mark.parametrize("args, message", [
     (["--delay", "-0.1"], "--delay must be a non-negative"),
     (["--pm-min", "95"], "--pm-min must be in"),

@@ -72,8 +72,10 @@ def register(subparsers):
     g.add_argument("--out", metavar="GAINS.yaml",
                    help="write a ROS 2 parameter file for acah_controller")
     g.add_argument("--pareto", metavar="FIG.png", nargs="?", const="pareto.png",
-                   help="also trace FMSS against control activity and PM (figure + table; "
-                        "default file pareto.png)")
+                   help="also trace the objective against control activity (limits from 0.5x "
+                        "`new`'s rms up to --rms-factor) and against PM (--pm-min up 30 deg), "
+                        "each point an optimum under that limit, confirmed by the nonlinear "
+                        "study: figure, table FIG.csv (default file pareto.png)")
     g.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=cmd_synthesize)
 
@@ -117,9 +119,14 @@ def cmd_synthesize(args):
             raise
     evaluator = doc.pop("_evaluator")
     if args.pareto:
-        doc["pareto"] = core.pareto(problem, evaluator)
+        with progress(total=round(problem.duration_s), desc="pareto front") as bar:
+            doc["pareto"] = core.pareto(problem, evaluator,
+                                        progress=lambda n: bar.update(round(n)))
         plot_pareto(args.pareto, doc["pareto"], doc)
         doc["pareto"]["plot"] = wrote(args.pareto, doc)
+        table = str(Path(args.pareto).with_suffix(".csv"))
+        write_front_table(table, doc["pareto"])
+        doc["pareto"]["table"] = wrote(table, doc)
     if args.out:
         write_parameter_file(args.out, doc)
         doc["out"] = wrote(args.out, doc)
@@ -201,47 +208,90 @@ def print_summary(doc):
 
 
 def print_pareto(front):
-    print(f"Pareto front (surrogate FMSS vs control activity; {front['plot']}):")
-    print(f"  {'rms factor':>10} {'FMSS':>8} {'max rms/new':>11} {'min PM':>7}")
-    for row in front["activity"]:
-        print(f"  {row['rms_factor']:10.3g} {row['fmss_surrogate']:8.4f} "
-              f"{row['max_rms_ratio']:11.3f} {row['min_pm_deg']:7.1f}")
-    print("Pareto front (surrogate FMSS vs phase margin):")
-    print(f"  {'PM limit':>10} {'FMSS':>8} {'max rms/new':>11} {'min PM':>7}")
-    for row in front["phase_margin"]:
-        print(f"  {row['pm_min_deg']:10.3g} {row['fmss_surrogate']:8.4f} "
-              f"{row['max_rms_ratio']:11.3f} {row['min_pm_deg']:7.1f}")
-    missing = sorted(set(front["rms_factors"]) - {r["rms_factor"] for r in front["activity"]})
-    if missing:
-        print(f"  no design of the search meets activity factors {missing}")
+    label = front["objective"]["label"]
+    print(f"Pareto front ({label} vs activity of {', '.join(front['activity_controls'])}; "
+          f"{front['plot']}, table {front['table']}):")
+    _print_front(front["activity"], "rms factor", "rms_factor")
+    print(f"Pareto front ({label} vs phase margin of the free loops):")
+    _print_front(front["phase_margin"], "PM limit", "pm_min_deg")
+
+
+def _print_front(rows, limit_name, key):
+    print(f"  {limit_name:>10} {'surrogate':>9} {'study':>8} {'max rms/new':>11} {'min PM':>7}")
+    for row in rows:
+        if row["score_surrogate"] is None:
+            print(f"  {row[key]:10.3g}  no design meets it: {row['binding']} binds")
+            continue
+        study = row.get("score_study")
+        print(f"  {row[key]:10.3g} {sig(row['score_surrogate']):>9} "
+              f"{'-' if study is None else sig(study):>8} "
+              f"{row.get('max_rms_ratio_study', row['max_rms_ratio']):11.3f} "
+              f"{row['min_pm_deg']:7.1f}")
+
+
+FRONT_COLUMNS = ("front", "limit", "score_surrogate", "score_study", "max_rms_ratio",
+                 "max_rms_ratio_study", "min_pm_deg", "binding")
+
+
+def write_front_table(path, front):
+    """The two fronts as one CSV (written whole or not at all)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(FRONT_COLUMNS)
+    for name, key in (("activity", "rms_factor"), ("phase_margin", "pm_min_deg")):
+        for row in front[name]:
+            w.writerow([name, row[key]] + ["" if row.get(c) is None else row[c]
+                                           for c in FRONT_COLUMNS[2:]])
+    tmp = Path(f"{path}.tmp{os.getpid()}")
+    tmp.write_text(buf.getvalue())
+    os.replace(tmp, path)
 
 
 def plot_pareto(path, front, doc):
     from kinetosis_ros.cli.figures import matplotlib_pyplot
 
     plt = matplotlib_pyplot()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    label = front["objective"]["label"]
+    in1 = front["objective"]["model"] == "in1"
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.4))
     pts = np.array(front["cloud"])
     if pts.size:
-        a.scatter(pts[:, 1], pts[:, 0], s=4, color="0.75", label="feasible evaluations")
-        b.scatter(pts[:, 2], pts[:, 0], s=4, color="0.75", label="feasible evaluations")
-    act = front["activity"]
-    a.plot([r["max_rms_ratio"] for r in act], [r["fmss_surrogate"] for r in act], "o-",
-           label="front (min FMSS at each activity limit)")
-    pm = front["phase_margin"]
-    b.plot([r["min_pm_deg"] for r in pm], [r["fmss_surrogate"] for r in pm], "o-",
-           label="front (min FMSS at each PM limit)")
+        a.scatter(pts[:, 1], pts[:, 0], s=4, color="0.8", label="feasible evaluations (surrogate)")
+        b.scatter(pts[:, 2], pts[:, 0], s=4, color="0.8", label="feasible evaluations (surrogate)")
+    for ax, rows, x_key in ((a, front["activity"], "max_rms_ratio"),
+                            (b, front["phase_margin"], "min_pm_deg")):
+        found = [r for r in rows if r["score_surrogate"] is not None]
+        ax.plot([r[x_key] for r in found], [r["score_surrogate"] for r in found], "o-",
+                color="C0", label="front, surrogate (min at each limit)")
+        confirmed = [r for r in found if r.get("score_study") is not None]
+        x_study = "max_rms_ratio_study" if x_key == "max_rms_ratio" else x_key
+        ax.plot([r[x_study] for r in confirmed], [r["score_study"] for r in confirmed], "s--",
+                color="C1", label="front, nonlinear study")
     for name, p in doc["presets"].items():
-        if p.get("fmss_surrogate") is not None:
-            a.axhline(p["fmss_surrogate"], ls=":", lw=1, color="k")
-            a.text(a.get_xlim()[0], p["fmss_surrogate"], f" {name}", fontsize=7, va="bottom")
-    a.set_xlabel("max over controls of rms / rms of `new`")
+        value = p.get("msi_in1_final_mean_pct") if in1 else p.get("fmss_final_mean")
+        if value is None:
+            continue
+        for ax, x in ((a, p.get("max_rms_ratio_vs_new")), (b, p.get("min_pm_free_deg"))):
+            if x is not None:
+                ax.plot([x], [value], "k^", ms=6)
+                ax.annotate(f" {name}" + ("" if p["feasible"] else " (infeasible)"), (x, value),
+                            fontsize=7)
+    a.set_xlabel(f"control activity: max over {', '.join(front['activity_controls'])} of "
+                 "rms / rms of `new`")
     b.set_xlabel("smallest phase margin of the synthesised loops (deg)")
     for ax in (a, b):
-        ax.set_ylabel("expected final FMSS (surrogate)")
+        ax.set_ylabel(f"final {label}")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle("Kinetosis-optimal ACAH: FMSS against control activity and phase margin")
+    u = doc["problem"]["unmodelled_dynamics"]
+    setting = ("no actuator, no delay" if u is None else
+               f"actuator {u['actuator_bandwidth_rad_s'] or 'none'} rad/s, delay {u['delay_s']:g} s")
+    fig.suptitle(f"Kinetosis-optimal ACAH: {label} against control activity and phase margin "
+                 f"({setting}; {len(doc['problem']['seeds'])} seeds, "
+                 f"{doc['problem']['duration_s']:g} s; presets: nonlinear study)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -914,6 +914,9 @@ def confirm(problem, best, presets, ceti, surrogate, rms_limit_factor, progress=
             entry["msi_surrogate_pct"] = mimo[name].get("fmss")
         else:
             entry["fmss_surrogate"] = mimo[name].get("fmss")
+        if name in rms and ref is not None:
+            entry["max_rms_ratio_vs_new"] = float(np.max((rms[name] / ref)[free_controls(problem)]))
+        entry["min_pm_free_deg"] = float(min(loops[name][a]["pm_deg"] for a in problem.free_axes))
         if name in score:
             entry["synthesised_lower_on_every_seed"] = bool(np.all(synth < score[name]))
             entry["reduction_pct_per_seed"] = [float(v) for v in
@@ -978,80 +981,188 @@ def acah_parameters(doc):
 # --------------------------------------------------------------------------------------------
 # Trade-off: FMSS against control activity and against phase margin (epsilon-constraint)
 # --------------------------------------------------------------------------------------------
-PARETO_RMS_FACTORS = (0.75, 1.0, 1.25, 1.5, 2.0, 3.0, 4.0)
-"""Activity limits of the front, x the `new` preset's rms."""
-PARETO_PM_STEPS_DEG = (0.0, 5.0, 10.0, 15.0, 20.0)
+PARETO_RMS_FACTORS = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.25, 1.5, 1.75, 2.0, 3.0, 4.0)
+"""Activity limits of the front, x the `new` preset's rms (those up to the problem's limit)."""
+PARETO_PM_STEPS_DEG = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
 """Phase-margin limits of the front, deg above ``pm_min_deg``."""
+PARETO_DE_MAXITER = 8
+"""Generations of the differential evolution a front point gets when no design of the search
+meets its limit and a local search from the least violating one does not either."""
 
 
 def _relimited(c, evaluator, rms_factor=None, pm_min=None):
     """Slacks of candidate ``c`` with the activity limit and/or the PM limit replaced."""
+    return np.array([slack(r) for r in _relimited_rows(c, evaluator, rms_factor, pm_min)])
+
+
+def free_controls(problem):
+    """Indices of the controls the free axes drive (the decoupled channels: control i answers
+    axis i of AXES): the activity the front trades; the fixed axes' controls cannot be."""
+    return [AXES.index(a) for a in problem.free_axes]
+
+
+def _relimited_rows(c, evaluator, rms_factor=None, pm_min=None):
+    """Constraint rows of ``c`` with the activity limit of the free axes' controls at
+    ``rms_factor`` x `new`'s rms (the others keep the problem's) and/or the free loops' PM
+    limit at ``pm_min``."""
     problem = evaluator.problem
     limit = evaluator.rms_limit
     if rms_factor is not None:
-        limit = evaluator.rms_reference * rms_factor
+        limit = np.array(limit, float)
+        free = free_controls(problem)
+        limit[free] = evaluator.rms_reference[free] * rms_factor
     rows = constraint_rows(c.loops, c.surrogate["max_real_pole_rad_s"],
-                           c.surrogate.get("deflection_rms_pct"), limit, problem)
+                           c.surrogate.get("deflection_rms_pct"), limit,
+                           problem if rms_factor is None else replace_rms(problem, rms_factor))
     if pm_min is not None:          # the PM limit of the front applies to the free loops
         for row in rows:
             if row["name"] in {f"pm_{a}_deg" for a in problem.free_axes}:
                 row["limit"] = pm_min
                 row["ok"] = _row_ok(row)
-    return np.array([slack(r) for r in rows])
+    return rows
+
+
+def replace_rms(problem, rms_factor):
+    """``problem`` with another activity factor (the rows then carry the rms limits)."""
+    return replace(problem, rms_factor=rms_factor)
 
 
 def _free_min_pm(c, problem):
     return float(min(c.loops[a]["pm_deg"] for a in problem.free_axes))
 
 
+def _violation(c, evaluator, **limits):
+    return float(np.sum(np.clip(-_relimited(c, evaluator, **limits), 0.0, None)))
+
+
 def _front_point(evaluator, **limits):
-    """Least surrogate FMSS under the changed limit: the best archived point that meets it,
-    polished by COBYLA under it."""
+    """Search for the least surrogate score under the changed limit (epsilon constraint):
+    COBYLA from the best archived design that meets it (or, if none does, from the least
+    violating one); if that ends infeasible, a short differential evolution under the limit,
+    then COBYLA again.  Every evaluation joins the archive (:func:`_front_pick` reads it)."""
+    dim = len(evaluator.parameterisation.names)
+
     def slacks(unit):
         c = evaluator(unit)
         return _relimited(c, evaluator, **limits) if c.gains is not None else c.slacks
 
-    def objective(unit):
-        c = evaluator(unit)
-        return c.fmss if c.gains is not None and np.all(slacks(unit) >= 0) else 1e3
+    def polish(unit):
+        scipy.optimize.minimize(evaluator.objective, unit, method="COBYLA",
+                                constraints=[{"type": "ineq", "fun": slacks}],
+                                bounds=[(0.0, 1.0)] * dim,
+                                options={"rhobeg": 0.05, "maxiter": 40 * dim})
 
-    ok = [c for c in evaluator.archive if c.rows and np.all(_relimited(c, evaluator, **limits) >= 0)]
+    def best_meeting():
+        ok = [c for c in evaluator.archive
+              if c.rows and np.all(_relimited(c, evaluator, **limits) >= 0)]
+        return min(ok, key=lambda c: c.fmss) if ok else None
+
+    start = best_meeting()
+    if start is None:
+        start = min((c for c in evaluator.archive if c.rows),
+                    key=lambda c: _violation(c, evaluator, **limits))
+    polish(start.unit)
+    best = best_meeting()
+    if best is None:
+        constraint = scipy.optimize.NonlinearConstraint(slacks, 0.0, np.inf)
+        scipy.optimize.differential_evolution(
+            evaluator.objective, [(0.0, 1.0)] * dim, constraints=(constraint,), seed=DE_SEED,
+            popsize=evaluator.problem.popsize, maxiter=PARETO_DE_MAXITER, polish=False,
+            init="sobol", x0=start.unit, tol=1e-4, atol=1e-6)
+        best = best_meeting()
+        if best is not None:
+            polish(best.unit)
+
+
+def _front_pick(evaluator, **limits):
+    """The front point under ``limits``: the best archived design meeting them (after every
+    limit's search, so a looser limit is never worse than a tighter one), or None."""
+    ok = [c for c in evaluator.archive
+          if c.rows and np.all(_relimited(c, evaluator, **limits) >= 0)]
     if not ok:
         return None
-    start = min(ok, key=lambda c: c.fmss)
-    res = scipy.optimize.minimize(objective, start.unit, method="COBYLA",
-                                  constraints=[{"type": "ineq", "fun": slacks}],
-                                  bounds=[(0.0, 1.0)] * start.unit.size,
-                                  options={"rhobeg": 0.05, "maxiter": 40 * start.unit.size})
-    best = evaluator(res.x) if objective(res.x) < start.fmss else start
-    ratio = best.surrogate["deflection_rms_pct"] / evaluator.rms_reference
-    return {"fmss_surrogate": best.fmss, "max_rms_ratio": float(np.max(ratio)),
+    best = min(ok, key=lambda c: c.fmss)
+    ratio = (best.surrogate["deflection_rms_pct"] / evaluator.rms_reference)[
+        free_controls(evaluator.problem)]
+    return {"score_surrogate": best.fmss, "max_rms_ratio": float(np.max(ratio)),
             "min_pm_deg": _free_min_pm(best, evaluator.problem),
-            "gains": {a: best.gains[a].to_dict() for a in best.gains}}
+            "gains": {a: best.gains[a].to_dict() for a in best.gains}, "_candidate": best}
 
 
-def pareto(problem, evaluator):
-    """FMSS against control activity (max over controls of rms / `new`'s) and against the
-    smallest phase margin of the free loops, each point the optimum under that one limit (the other constraints
-    kept); plus the cloud of every feasible evaluation (FMSS, activity ratio, smallest PM)."""
-    activity = []
-    for factor in PARETO_RMS_FACTORS:
-        point = _front_point(evaluator, rms_factor=factor)
-        if point is not None:
-            activity.append({"rms_factor": factor, **point})
-    phase = []
-    for step in PARETO_PM_STEPS_DEG:
-        limit = problem.pm_min_deg + step
-        if limit >= 90.0:
-            break
-        point = _front_point(evaluator, pm_min=limit)
-        if point is not None:
-            phase.append({"pm_min_deg": limit, **point})
+def _front_binding(evaluator, **limits):
+    """The constraint that binds where no design meets a front limit (least violating design)."""
+    c = min((c for c in evaluator.archive if c.rows),
+            key=lambda c: _violation(c, evaluator, **limits))
+    return _binding(_relimited_rows(c, evaluator, **limits))
+
+
+def pareto(problem, evaluator, progress=None):
+    """:func:`_pareto` with :func:`small_matrix_blas`."""
+    with small_matrix_blas():
+        return _pareto(problem, evaluator, progress)
+
+
+def _pareto(problem, evaluator, progress=None):
+    """The trade-off of the objective against control activity (max over the free axes'
+    controls of rms / `new`'s: :func:`free_controls`) and against the smallest phase margin of the free loops.  Each point is the
+    optimum under that one limit with every other constraint kept (epsilon constraint):
+    activity limits from half `new`'s rms up to the problem's limit, PM limits from
+    ``pm_min_deg`` up 30 deg.  Every point found is then confirmed by one nonlinear study
+    (the problem's seeds and exposure).  Also the cloud of every feasible evaluation (score, activity ratio, smallest PM)."""
+    top = problem.rms_factor if math.isfinite(problem.rms_factor) else max(PARETO_RMS_FACTORS)
+    factors = sorted({f for f in PARETO_RMS_FACTORS if f <= top} | {top}, reverse=True)
+    pm_limits = [problem.pm_min_deg + step for step in PARETO_PM_STEPS_DEG
+                 if problem.pm_min_deg + step < 90.0]
+    for factor in factors:
+        _front_point(evaluator, rms_factor=factor)
+    for limit in pm_limits:
+        _front_point(evaluator, pm_min=limit)
+
+    def point(key, value, **limits):
+        found = _front_pick(evaluator, **limits)
+        return {key: value, **(found or {"score_surrogate": None,
+                                         "binding": _front_binding(evaluator, **limits)})}
+
+    activity = [point("rms_factor", f, rms_factor=f) for f in reversed(factors)]
+    phase = [point("pm_min_deg", m, pm_min=m) for m in pm_limits]
+    _confirm_front(problem, evaluator, activity + phase, progress)
     cloud = []
     for c in evaluator.archive:
         if c.rows and c.surrogate.get("fmss") is not None and \
                 np.all(_relimited(c, evaluator, rms_factor=math.inf) >= 0):
-            ratio = float(np.max(c.surrogate["deflection_rms_pct"] / evaluator.rms_reference))
+            ratio = float(np.max((c.surrogate["deflection_rms_pct"] / evaluator.rms_reference)[
+                free_controls(problem)]))
             cloud.append([c.fmss, ratio, _free_min_pm(c, problem)])
-    return {"activity": activity, "phase_margin": phase, "cloud": cloud,
-            "rms_factors": list(PARETO_RMS_FACTORS), "evaluations": evaluator.evaluations}
+    key, label = OBJECTIVES[problem.model]
+    return {"objective": {"model": problem.model, "score": key, "label": label},
+            "activity_controls": [CONTROL_NAMES[i] for i in free_controls(problem)],
+            "activity": activity, "phase_margin": phase, "cloud": cloud,
+            "rms_factors": factors, "evaluations": evaluator.evaluations}
+
+
+def _confirm_front(problem, evaluator, points, progress=None):
+    """One nonlinear study (the problem's seeds and exposure) of every distinct front design:
+    ``score_study`` (mean over seeds) and ``max_rms_ratio_study`` per point."""
+    found = [p for p in points if p.get("_candidate") is not None]
+    designs, index = [], {}
+    for p in found:
+        key = p["_candidate"].unit.round(12).tobytes()
+        if key not in index:
+            index[key] = len(designs)
+            designs.append(evaluator.design(p["_candidate"].gains, name=f"front_{len(designs)}"))
+        p["_index"] = index[key]
+    if designs:
+        ceti = evaluator.surrogate.ceti
+        run = simulate_fmss(designs, ceti, duration_s=problem.duration_s,
+                            seeds=range(problem.seeds), dt_s=problem.dt_s, progress=progress,
+                            unmodelled=problem.unmodelled, in1=problem.model == "in1")
+        score = run.msi_in1_final if problem.model == "in1" else run.fmss_final
+        free = free_controls(problem)
+        rms = run.rms["deflection_pct"].mean(axis=1)[:, free]      # (designs, free controls)
+        reference = evaluator.rms_reference[free]
+        for p in found:
+            i = p.pop("_index")
+            p["score_study"] = float(np.mean(score[i]))
+            p["max_rms_ratio_study"] = float(np.max(rms[i] / reference))
+    for p in points:
+        p.pop("_candidate", None)
