@@ -96,6 +96,18 @@ def test_head_input_map_is_the_first_order_state_path():
                                rtol=1e-4, atol=1e-4)   # second-order terms / eps
 
 
+def _small_tilting_motion(amp=0.01, w=1.3, duration_s=60.0, dt=0.01):
+    """A small roll-and-pitch oscillation from rest: (t, phi, theta, omega_head, gravity_head)."""
+    t = np.arange(0, duration_s, dt)
+    phi, theta = amp * (1 - np.cos(w * t)), amp * (1 - np.cos(0.7 * w * t))
+    p, q = amp * w * np.sin(w * t), amp * 0.7 * w * np.sin(0.7 * w * t)
+    omega_head = np.stack([p, -q, 0 * t], axis=-1)
+    g = 9.81
+    gravity = np.stack([-g * np.sin(theta), -g * np.sin(phi) * np.cos(theta),
+                        -g * np.cos(phi) * np.cos(theta)], axis=-1)
+    return t, phi, theta, omega_head, gravity
+
+
 def test_hover_linearisation_equals_the_nonlinear_model_for_small_inputs():
     """A 0.01 rad roll-and-pitch oscillation from rest, with its rates: the linear conflict
     equals the nonlinear model's in x and y to 0.1 % (the z conflict is second order in the
@@ -107,14 +119,8 @@ def test_hover_linearisation_equals_the_nonlinear_model_for_small_inputs():
                                                  observable_conflict_model, output_matrix)
     from kinetosis_ros.models.svc_nonlinear import NonlinearSVC
 
-    dt, t = 0.01, np.arange(0, 60, 0.01)
-    amp, w = 0.01, 1.3
-    phi, theta = amp * (1 - np.cos(w * t)), amp * (1 - np.cos(0.7 * w * t))
-    p, q = amp * w * np.sin(w * t), amp * 0.7 * w * np.sin(0.7 * w * t)
-    omega_head = np.stack([p, -q, 0 * t], axis=-1)
-    g = 9.81
-    gravity = np.stack([-g * np.sin(theta), -g * np.sin(phi) * np.cos(theta),
-                        -g * np.cos(phi) * np.cos(theta)], axis=-1)
+    dt, g = 0.01, 9.81
+    t, phi, theta, omega_head, gravity = _small_tilting_motion(dt=dt)
     zeros = np.zeros_like(gravity)
     inputs = HeadInputs(a_head=zeros, omega_head=omega_head, gravity_head=gravity,
                         euler_body=np.stack([phi, theta, 0 * t], -1), a_body=zeros)
@@ -133,18 +139,6 @@ def test_hover_linearisation_equals_the_nonlinear_model_for_small_inputs():
         full = output_matrix() @ np.linalg.solve(sk * np.eye(21) - A, B)
         red = C_o @ np.linalg.solve(sk * np.eye(A_o.shape[0]) - A_o, B_o)
         np.testing.assert_allclose(red, full, atol=1e-7)
-
-
-def _small_tilting_motion(amp=0.01, w=1.3, duration_s=60.0, dt=0.01):
-    """A small roll-and-pitch oscillation from rest: (t, phi, theta, omega_head, gravity_head)."""
-    t = np.arange(0, duration_s, dt)
-    phi, theta = amp * (1 - np.cos(w * t)), amp * (1 - np.cos(0.7 * w * t))
-    p, q = amp * w * np.sin(w * t), amp * 0.7 * w * np.sin(0.7 * w * t)
-    omega_head = np.stack([p, -q, 0 * t], axis=-1)
-    g = 9.81
-    gravity = np.stack([-g * np.sin(theta), -g * np.sin(phi) * np.cos(theta),
-                        -g * np.cos(phi) * np.cos(theta)], axis=-1)
-    return t, phi, theta, omega_head, gravity
 
 
 def test_in1_rest_linearisation_equals_nonlinear_in1_for_small_inputs():
