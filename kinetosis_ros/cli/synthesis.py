@@ -229,6 +229,25 @@ def _print_front(rows, limit_name, key):
               f"{row['min_pm_deg']:7.1f}")
 
 
+def _zoom_to_fronts(a, b, front, doc, in1):
+    """Axes limits around the fronts and the presets (the cloud's far outliers would squash
+    them)."""
+    values = [r[k] for r in front["activity"] + front["phase_margin"]
+              for k in ("score_surrogate", "score_study") if r.get(k) is not None]
+    values += [p.get("msi_in1_final_mean_pct") if in1 else p.get("fmss_final_mean")
+               for p in doc["presets"].values()]
+    values = [v for v in values if v is not None]
+    if values:
+        for ax in (a, b):
+            ax.set_ylim(0.0, 1.25 * max(values))
+    xs = [r[k] for r in front["activity"] for k in ("max_rms_ratio", "max_rms_ratio_study")
+          if r.get(k) is not None]
+    xs += [p["max_rms_ratio_vs_new"] for p in doc["presets"].values()
+           if p.get("max_rms_ratio_vs_new") is not None]
+    if xs:
+        a.set_xlim(0.8 * min(xs), 1.25 * max(xs))
+
+
 FRONT_COLUMNS = ("front", "limit", "score_surrogate", "score_study", "max_rms_ratio",
                  "max_rms_ratio_study", "min_pm_deg", "binding")
 
@@ -279,6 +298,7 @@ def plot_pareto(path, front, doc):
                 ax.plot([x], [value], "k^", ms=6)
                 ax.annotate(f" {name}" + ("" if p["feasible"] else " (infeasible)"), (x, value),
                             fontsize=7)
+    _zoom_to_fronts(a, b, front, doc, in1)
     a.set_xlabel(f"control activity: max over {', '.join(front['activity_controls'])} of "
                  "rms / rms of `new`")
     b.set_xlabel("smallest phase margin of the synthesised loops (deg)")
