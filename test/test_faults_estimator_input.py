@@ -301,16 +301,30 @@ def test_burst_beyond_the_queue_is_reported_as_missing_samples(live):
     tail, t_end = build_stream([("normal", 60)], t_end)
     live.t_ns = t_end
     live.publish(body + tail)
-    settled = {"samples": -1, "since": time.monotonic()}
+    sent = len(body) + len(tail)
+    in_flight = int(DIAG_PERIOD_S * RATE_HZ) + 1   # at most one diagnostics period behind
+    settled = {"accounted": -1, "since": time.monotonic()}
 
-    def quiet():   # the counters stopped moving for 1 s after diagnostics of the tail
+    def accounted():
+        c = live.counters()
+        return (c["samples"] - c0["samples"]) + (c["filled"] - c0["filled"]) \
+            + (c["skipped"] - c0["skipped"])
+
+    def settled_down():
+        # Every stamp received or reported missing, or the counters still for 15 s.  Reliable
+        # DDS resends what a full reader queue turned away only after heartbeats: the last
+        # few hundred samples of the burst arrived after stalls of 1-5.3 s on a quiet machine
+        # (either executor), so the 1 s wait this test had read the counters mid-way (18160
+        # of 20060).  Complete, it returns at once; 15 s is spent only when something is lost.
         if not live.diags or len(live.diags) == n_before:
             return False
-        n = int(live.diags[-1][2]["samples"])
-        if n != settled["samples"]:
-            settled.update(samples=n, since=time.monotonic())
-        return time.monotonic() - settled["since"] > 1.0
-    live.spin_until(quiet, 120.0, "the burst's diagnostics")
+        n = accounted()
+        if n >= sent - in_flight:
+            return True
+        if n != settled["accounted"]:
+            settled.update(accounted=n, since=time.monotonic())
+        return time.monotonic() - settled["since"] > 15.0
+    live.spin_until(settled_down, 120.0, "the burst's diagnostics")
     c = live.counters()
     received = c["samples"] - c0["samples"]
     missing = (c["filled"] - c0["filled"]) + (c["skipped"] - c0["skipped"])
@@ -320,9 +334,8 @@ def test_burst_beyond_the_queue_is_reported_as_missing_samples(live):
     ref.last = t_end
     # Every one of the 20,061 stamps is either received or reported missing, give or take the
     # samples still in flight when the last diagnostics went out.
-    sent = len(body) + len(tail)
     assert received + missing <= sent
-    assert received + missing >= sent - int(DIAG_PERIOD_S * RATE_HZ) - 1, (received, missing)
+    assert received + missing >= sent - in_flight, (received, missing)
     texts = [m for _, m, _ in live.diags[n_before:]]
     if missing:
         assert any("missing" in t for t in texts), texts

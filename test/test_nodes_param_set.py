@@ -171,7 +171,11 @@ def test_ros2_param_set_batch_size_and_publish_every_take_effect(ros2_cli, ros_p
 
     done = _ros2(ros2_cli, ros_env, "set", "/kinetosis_estimator", "publish_every", "5")
     assert done.returncode == 0 and "Set parameter successful" in done.stdout, done
-    feed(20, 40)                                     # two batches, every fifth sample published
+    # One batch at a time: batch_size is the fewest samples per model call, so twenty at once
+    # may run as 12 + 8 (the 8 held) when one wake-up takes twelve (it failed so in CI).
+    feed(20, 30)                                     # every fifth sample published
+    assert spin_until(node, lambda: len(out) >= 22, 30.0), (out, est.log())
+    feed(30, 40)
     assert spin_until(node, lambda: len(out) >= 24, 30.0), (out, est.log())
     assert not spin_until(node, lambda: len(out) > 24, 2.0), out
     assert out[20:] == [int(stamps[k]) for k in (20, 25, 30, 35)]
