@@ -153,7 +153,7 @@ def feed(live, messages, boundaries=None, close=True):
                 live.reject("malformed", "malformed sensor_msgs/Imu: 60 bytes")
             else:
                 live.accept(stamp, s, w, q, batched=boundaries is not None)
-        live.end_batch(1e-4, len(batch))
+        live.end_batch(0.0, len(batch), clock=lambda: 1e-4)
     if not close:
         return
     out, seats, in1 = live.close()
@@ -262,3 +262,27 @@ def test_stamp_periods():
     # starts over
     assert due == [False, False, True, False, True, False, True, False]
     assert p.next_ns == 200_000_000
+
+
+def test_the_callback_time_includes_the_models_and_every_publish():
+    """The time a wake-up reports runs until its outputs are published: a sink whose publishing
+    takes 3 ms (a clock it advances) makes a one-message wake-up count >= 3 ms.  The node used
+    to pass the time before the models ran: its diagnostics said 0.16 ms where the bench
+    measured 0.67 ms for the same wake-ups."""
+    live, sink = make_live(cabin=False, in1=False)
+    now = [0.0]
+    publish_one = sink.one
+
+    def slow_one(stamp, step):
+        publish_one(stamp, step)
+        now[0] += 3e-3
+    sink.one = slow_one
+    stamps, s, w, q = pitch_and_heave_motion(6)
+    for k in range(6):
+        started = now[0]
+        live.accept(int(stamps[k]), s[k], w[k], q[k], batched=True)
+        live.end_batch(started, 1, clock=lambda: now[0])
+    times = live.per_wakeup_s.values()
+    assert times[0] == 0.0 and np.allclose(times[1:], 3e-3)   # the first sample starts the models
+    values = live.statuses(False, "imu", "base_link", 5.0, 10.0)[0][3]
+    assert values["callback_ms_p99"] == pytest.approx(3.0)

@@ -19,6 +19,7 @@ counted) and per wake-up (:attr:`LiveEstimator.per_message_s`, :attr:`~LiveEstim
 """
 from __future__ import annotations
 
+import time
 from collections import deque
 
 import numpy as np
@@ -238,12 +239,17 @@ class LiveEstimator:
         self.core.counts["foreign_frame"] += 1
         self.last_reason = f"IMU frame_id {frame_id!r}, expected {expected!r}"
 
-    def end_batch(self, wall_s=None, n_messages=1):
-        """The wake-up is over: run its samples (when ``batch_size`` wait) and keep its
-        processing time ``wall_s`` for ``n_messages`` messages."""
+    def end_batch(self, started_s=None, n_messages=1, clock=time.perf_counter):
+        """The wake-up is over: run its samples (when ``batch_size`` wait), then keep its
+        processing time for ``n_messages`` messages: from ``started_s`` (a ``clock()`` reading
+        at the wake-up's start) to now, the models and every publish included.  (Until
+        2026-12-16 the node passed the time before this call, so the callback p99 in its
+        diagnostics left out the models and the publishing: 0.16 ms reported where the
+        whole wake-up took 0.67 ms.)"""
         if self.core.pending >= self.batch_size:
             self.run_models()
-        if wall_s is not None and n_messages > 0:
+        if started_s is not None and n_messages > 0:
+            wall_s = clock() - started_s
             self.most_per_wakeup = max(self.most_per_wakeup, n_messages)
             self.per_wakeup_s.append(wall_s)
             self.per_message_s.append(wall_s / n_messages, n_messages)

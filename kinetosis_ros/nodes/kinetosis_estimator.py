@@ -164,7 +164,7 @@ class KinetosisEstimator(Node):
                         break
                     self._take_imu(taken[0], True)
                     n += 1
-        self.live.end_batch(time.perf_counter() - t0, n)
+        self.live.end_batch(t0, n)
 
     def _take_imu(self, msg, batched):
         try:
@@ -179,7 +179,7 @@ class KinetosisEstimator(Node):
         """Odometry (stamp, q, w) or AccelStamped (stamp, a): a sample once both are in."""
         t0 = time.perf_counter()
         if accept(*fields):
-            self.live.end_batch(time.perf_counter() - t0)
+            self.live.end_batch(t0)
 
     def on_diagnostics_timer(self):   # diagnostics on the node clock when no input came
         self.live.timer(lambda: self.get_clock().now().nanoseconds)
