@@ -100,10 +100,11 @@ def _run_case(name, quick, index):
 
 
 def _repeated(runs):
-    """One record for consecutive runs of a case: the last run's numbers, ``runs`` with every
-    run, met only if all are."""
+    """One record for consecutive runs of a case: the last run's numbers, ``repeated_runs``
+    with every run, met only if all are.  (Not ``runs``: a case may have its own, e.g.
+    view_ws's per-rate runs.)"""
     record = dict(runs[-1])
-    record["runs"] = runs
+    record["repeated_runs"] = runs
     record["met"] = all(r["met"] for r in runs)
     failing = [f"run {i + 1}: {r['reason']}" for i, r in enumerate(runs) if not r["met"]]
     record["reason"] = "; ".join(failing)
@@ -140,7 +141,7 @@ def format_table(doc):
                 value = c[key]
                 text = f"{value:.4g}" if isinstance(value, float) else str(value)
                 lines.append(f"{'':32s}{key} = {text}")
-        for i, run in enumerate(c.get("runs", [])):
+        for i, run in enumerate(c.get("repeated_runs", [])):
             lines.append(f"{'':32s}run {i + 1}: {'met' if run['met'] else 'NOT MET'}"
                          + "".join(f", {key} {_short(run.get(key))}"
                                    for key in _RUN_EXTRAS.get(c["name"], ())))

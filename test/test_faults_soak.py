@@ -5,12 +5,14 @@ simulated time, watched from outside.
   flat after warm-up (the last quarter's median within 5 % + 8 MiB of the second quarter's);
 * latency: the work the graph does per simulated second (CPU seconds of all node processes,
   /proc, per simulated second from the /clock arrivals an independent subscriber logs) must not
-  grow (last quarter <= 1.25 x the second quarter's), and the estimator's callback p99 from its
-  own diagnostics must not grow (last quarter <= 2 x the second quarter's + 0.5 ms).  The
-  loop's wall speed (simulated seconds per wall second) is reported with each quarter's load
-  average, not checked: on a shared 2-core machine it follows the other jobs (the first 2 h
-  run fell from 1.87x to 1.22x real time while the load rose from ~10 to ~15, with 0 lost and
-  flat memory), the CPU per simulated second does not;
+  grow (last quarter <= 1.5 x the second quarter's: contention alone moved it by +21 % in a
+  120 s CI run whose load rose from 5.8 to 6.9; a cost growing in proportion to the time run
+  would be 2.3x), and the estimator's callback p99 from its own diagnostics must not grow
+  (last quarter <= 2 x the second quarter's + 0.5 ms).  The loop's wall speed (simulated
+  seconds per wall second) is reported with each quarter's load average, not checked: on a
+  shared 2-core machine it follows the other jobs (the first 2 h run fell from 1.87x to 1.22x
+  real time while the load rose from ~10 to ~15, with 0 lost and flat memory); the CPU per
+  simulated second follows them far less;
 * no message lost: every per-sample topic is in the bag with exactly one message per sample.
 
 CI runs ``KINETOSIS_SOAK_S`` (default 120) simulated seconds; the full 2 h soak is
@@ -174,7 +176,7 @@ def test_soak_lockstep_graph_flat_memory_no_latency_growth_no_loss(tmp_path):
               f"callback p99 {p99_q[0]:.2f} -> {p99_q[1]:.2f} ms; lost per topic "
               f"{sum(lost.values())}; load {os.getloadavg()[0]:.1f}")
     flat = all(last <= 1.05 * second + 8.0 for second, last in memory.values())
-    steady = cpu_per_sim[1] <= 1.25 * cpu_per_sim[0] and p99_q[1] <= 2.0 * p99_q[0] + 0.5
+    steady = cpu_per_sim[1] <= 1.5 * cpu_per_sim[0] and p99_q[1] <= 2.0 * p99_q[0] + 0.5
     record_case("soak", f"lock-step graph {SOAK_S:g} s simulated",
                  flat and steady and not any(lost.values()), sum(lost.values()), detail)
     print(detail)
