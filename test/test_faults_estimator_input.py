@@ -305,10 +305,12 @@ def test_burst_beyond_the_queue_is_reported_as_missing_samples(live):
     in_flight = int(DIAG_PERIOD_S * RATE_HZ) + 1   # at most one diagnostics period behind
     settled = {"accounted": -1, "since": time.monotonic()}
 
+    def received_and_missing(c):
+        return (c["samples"] - c0["samples"],
+                (c["filled"] - c0["filled"]) + (c["skipped"] - c0["skipped"]))
+
     def accounted():
-        c = live.counters()
-        return (c["samples"] - c0["samples"]) + (c["filled"] - c0["filled"]) \
-            + (c["skipped"] - c0["skipped"])
+        return sum(received_and_missing(live.counters()))
 
     def settled_down():
         # Every stamp received or reported missing, or the counters still for 15 s.  Reliable
@@ -326,8 +328,7 @@ def test_burst_beyond_the_queue_is_reported_as_missing_samples(live):
         return time.monotonic() - settled["since"] > 15.0
     live.spin_until(settled_down, 120.0, "the burst's diagnostics")
     c = live.counters()
-    received = c["samples"] - c0["samples"]
-    missing = (c["filled"] - c0["filled"]) + (c["skipped"] - c0["skipped"])
+    received, missing = received_and_missing(c)
     # The reference cannot know what DDS dropped: resynchronise it on the node's counters
     # and on the last stamp (the tail's; at most one diagnostics period is in flight).
     ref.counts.update(c)
