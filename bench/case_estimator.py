@@ -162,6 +162,13 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
     taken = messages > 0
     per_message_s = np.repeat(wakeup_s[taken] / messages[taken], messages[taken])
     callback_cpu_s = np.asarray(est.get("callback_cpu_s", []))
+    # How late each wake-up began: its entry (system clock) - the stamp of its first message
+    # (messages are taken in order, none dropped: the checks say so).  Delivery and scheduling
+    # before the node's code runs; the latency minus this is the node's own share.
+    entry_ns = np.asarray(est.get("callback_entry_ns", []), np.int64)
+    first = np.concatenate([[0], np.cumsum(messages[taken])[:-1]]).astype(np.int64)
+    arrival_s = ((entry_ns[taken] - stamps[first.clip(max=n - 1)]) * 1e-9
+                 if entry_ns.size == taken.size else np.array([]))
     counts = est["counts"]
 
     received = {}
@@ -217,6 +224,7 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
         **{f"latency_{k}_ms": v for k, v in latency.items()},
         **{f"publish_latency_{k}_ms": v for k, v in _ms(publish_latency_s).items()},
         **{f"wakeup_{k}_ms": v for k, v in _ms(wakeup_s[taken]).items()},
+        **{f"wakeup_start_after_stamp_{k}_ms": v for k, v in _ms(arrival_s).items()},
         "wakeups": int(taken.sum()),
         "messages_per_wakeup_mean": float(messages[taken].mean()) if taken.any() else None,
         "messages_per_wakeup_max": int(messages.max()) if messages.size else None,

@@ -12,7 +12,8 @@
   message's stamp, value and receive time (system clock);
 * estimator: the ros helper's ``KinetosisEstimator`` node, unchanged except that a subclass
   times every ``on_imu`` callback (the whole per-message processing: conversion, both models,
-  four publishes) and writes the durations when the node closes.
+  four publishes), records when each began (system clock: how long after its first message's
+  stamp the node got to run) and writes them when the node closes.
 
 Each writes ``OUT.json`` at its end; the environment (ROS_DOMAIN_ID, discovery range) comes from
 the parent (bench/case_estimator.py).
@@ -182,6 +183,7 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
             self._durations = np.zeros(2_000_000)   # wall time per callback, s
             self._cpu = np.zeros(2_000_000)         # CPU time of this thread per callback, s
             self._messages = np.zeros(2_000_000, np.int64)   # messages taken per callback
+            self._entry_ns = np.zeros(2_000_000, np.int64)   # system time at callback entry
             self._n_cb = 0
             super().__init__(**kwargs)
             gc.callbacks.append(self._on_gc)        # garbage-collector pauses, by generation
@@ -212,6 +214,8 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
             if self._n_cb == 0:
                 self._cpu_at_first = _cpu_s()
             c0 = time.thread_time()
+            if self._n_cb < self._entry_ns.size:
+                self._entry_ns[self._n_cb] = time.time_ns()
             t0 = time.perf_counter()
             before = self.core.counts["samples"]
             super().on_imu(msg)
@@ -254,6 +258,7 @@ def estimator(out, ros_args, executor="auto", breakdown=False, variant="as-shipp
             doc = {"callback_s": self._durations[:self._n_cb].tolist(),
                    "callback_cpu_s": self._cpu[:self._n_cb].tolist(),
                    "callback_messages": self._messages[:self._n_cb].tolist(),
+                   "callback_entry_ns": self._entry_ns[:self._n_cb].tolist(),
                    "published_stamp_ns": self._published_ns[:n_pub, 0].tolist(),
                    "published_ns": self._published_ns[:n_pub, 1].tolist(),
                    "counts": dict(self.core.counts), "cpu_s": _cpu_s(),

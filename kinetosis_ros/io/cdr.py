@@ -14,12 +14,13 @@ the byte after the encapsulation header.
 from __future__ import annotations
 
 import struct
+from functools import partial
 
 import numpy as np
 
 from kinetosis_ros.contract import NS_PER_S
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.io.ros_messages import IMU_FIELDS, ImuArrays
+from kinetosis_ros.io.ros_messages import IMU_FIELDS, ImuArrays, imu_to_arrays
 
 
 def cdr_header_stamp_ns(data):
@@ -230,8 +231,6 @@ def imu_fields(msg, imu_class):
     object -> :func:`imu_from_cdr`'s tuple; bytes in another encapsulation than plain CDR are
     deserialised by rclpy (``imu_class``).  Raises :class:`~kinetosis_ros.errors.InputError`
     for bytes that do not decode."""
-    from kinetosis_ros.io.ros_messages import imu_to_arrays
-
     if not isinstance(msg, bytes):
         return imu_to_arrays(msg)
     fields = imu_from_cdr(msg)
@@ -275,3 +274,10 @@ class Vector3StampedCdr:
         sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
         return self._struct.pack(b"\x00\x01\x00\x00", sec, nanosec, len(self._frame),
                                  self._frame, x, y, z)
+
+    def encoder(self, stamp_ns: int):
+        """``f(x, y, z) -> bytes``: :meth:`encode` for one stamp, the stamp split once (the
+        live estimator publishes four messages per sample with the same stamp)."""
+        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+        return partial(self._struct.pack, b"\x00\x01\x00\x00", sec, nanosec,
+                       len(self._frame), self._frame)

@@ -80,9 +80,24 @@ def _one_sample_kernel(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, cfg, p, n_sub,
 
 
 @njit(cache=True)
+def _one_sample_checked(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, cfg, p, n_sub, x_nl, last_u,
+                        lag_nl, zi_lin, lag_lin, filt_b, filt_a, run_nl, run_lin, out):
+    """:func:`_one_sample_kernel`, then whether every output of the models run is finite (the
+    output guard's test, here rather than in Python: it runs per sample on the live path)."""
+    _one_sample_kernel(s0, s1, s2, w0, w1, w2, qx, qy, qz, qw, cfg, p, n_sub, x_nl, last_u,
+                       lag_nl, zi_lin, lag_lin, filt_b, filt_a, run_nl, run_lin, out)
+    for m in range(2):
+        if (m == 0 and run_nl) or (m == 1 and run_lin):
+            for c in range(6):
+                if not math.isfinite(out[m, c]):
+                    return False
+    return True
+
+
+@njit(cache=True)
 def _batch_kernel(samples, cfg, p, n_sub, x_nl, last_u, lag_nl, zi_lin, lag_lin, filt_b, filt_a,
                   run_nl, run_lin, out):
-    """:func:`_one_sample_kernel` over the rows of ``samples`` (N, 10) = [s (3), w (3), q xyzw
+    """:func:`_one_sample_checked` over the rows of ``samples`` (N, 10) = [s (3), w (3), q xyzw
     (4)] in order, the states carried from row to row in place; ``out`` (N, 2, 6).
 
     The same per-sample arithmetic in the same order as N calls of the one-sample kernel (so the
@@ -91,14 +106,10 @@ def _batch_kernel(samples, cfg, p, n_sub, x_nl, last_u, lag_nl, zi_lin, lag_lin,
     restarts the models there, as the one-sample path does."""
     for k in range(samples.shape[0]):
         r = samples[k]
-        _one_sample_kernel(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], cfg, p,
-                           n_sub, x_nl, last_u, lag_nl, zi_lin, lag_lin, filt_b, filt_a,
-                           run_nl, run_lin, out[k])
-        for m in range(2):
-            if (m == 0 and run_nl) or (m == 1 and run_lin):
-                for c in range(6):
-                    if not math.isfinite(out[k, m, c]):
-                        return k
+        if not _one_sample_checked(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9],
+                                   cfg, p, n_sub, x_nl, last_u, lag_nl, zi_lin, lag_lin, filt_b,
+                                   filt_a, run_nl, run_lin, out[k]):
+            return k
     return samples.shape[0]
 
 
@@ -136,6 +147,7 @@ class OneSampleStep:
         self.n_sub = max(1, math.ceil(self.dt_s / max_step - 1e-9))
         self.p = params.as_kernel_array()
         self.out = np.zeros((2, len(OUT_COLUMNS)))
+        self.finite = True          # whether the last step's outputs were all finite
         self._bound = None          # (states..., arrays passed to the kernel)
         # Stand-ins for the state of a model that is not run (the kernel's signature is fixed).
         self._spare = {"x": np.zeros(svc_nonlinear.N_STATES), "u": np.zeros(9),
@@ -144,7 +156,12 @@ class OneSampleStep:
     def usable(self, states):
         """True when every model has a started state (from a first ``simulate``) and the step
         is compiled."""
-        return self.compiled and all(states[m] is not None for m in self.models)
+        if not self.compiled:
+            return False
+        for m in self.models:   # a plain loop: this runs per sample on the live path
+            if states[m] is None:
+                return False
+        return True
 
     def head_inputs(self, s, w, q):
         """One IMU sample -> (u9 = [a_head, omega_head, gravity_head], a_body (3,), euler (3,))."""
@@ -177,14 +194,16 @@ class OneSampleStep:
         Returns
         -------
         dict
-            model name -> (conflict (3,) tuple, fmss, Hill drive P h, |conflict|)
+            model name -> (conflict (3,) tuple, fmss, Hill drive P h, |conflict|); afterwards
+            :attr:`finite` says whether all of it is finite (the output guard's test).
         """
         nl = states["nonlinear"] if self.run_nl else None
         li = states["linear"] if self.run_lin else None
         x, u, lag_nl, zi, lag_lin = self._arrays(nl, li)
-        _one_sample_kernel(s[0], s[1], s[2], w[0], w[1], w[2], q[0], q[1], q[2], q[3],
-                           self.cfg, self.p, self.n_sub, x, u, lag_nl, zi, lag_lin,
-                           self.filt_b, self.filt_a, self.run_nl, self.run_lin, self.out)
+        self.finite = _one_sample_checked(
+            s[0], s[1], s[2], w[0], w[1], w[2], q[0], q[1], q[2], q[3], self.cfg, self.p,
+            self.n_sub, x, u, lag_nl, zi, lag_lin, self.filt_b, self.filt_a, self.run_nl,
+            self.run_lin, self.out)
         return self._rows(self.out.tolist())
 
     def run(self, samples, states, out):

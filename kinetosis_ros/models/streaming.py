@@ -9,7 +9,8 @@ models chunk by chunk with their state passed on -- one sample through the compi
 """
 from __future__ import annotations
 
-import math
+from collections import deque
+from itertools import repeat
 
 import numpy as np
 
@@ -81,6 +82,7 @@ class StreamingEstimator:
         self._seats = None          # LiveCabin, once the nominal rate is known
         self.in1 = bool(in1)
         self._in1 = None            # LiveIN1, once the nominal rate is known
+        self._chunked = None        # (seats, IN1) that exist, once the nominal rate is known
 
     def warm_up(self):
         """Run the models once on a level-hover sample and discard the result.
@@ -104,6 +106,23 @@ class StreamingEstimator:
             step.step(s[0], w[0], q[0], states)
             if self.dt_s is not None:
                 self._fast = step
+        if self.dt_s is not None:
+            self._warm_paths()
+
+    def _warm_paths(self):
+        """Run a few level-hover samples through a throwaway twin, as the live estimator does:
+        the fresh models' array path, the one-sample path and a batch of several, so that each
+        loads its compiled code here and not on the first real samples (without this, the
+        node's first wake-up took ~40 ms of CPU: 1 kHz input waited behind it)."""
+        twin = StreamingEstimator(self.model_names, 1.0 / self.dt_s, self.max_gap_s,
+                                  self.params, fast=self.use_fast)
+        step_ns = int(round(self.dt_s * 1e9))
+        level = ((0.0, 0.0, self.params.g_mps2), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        for k in range(6):
+            twin.push(k * step_ns, *level)
+            if k < 3:          # the first: fresh models (arrays); then one sample at a time
+                twin.flush()
+        twin.flush()           # three at once: the batch kernel
 
     # -- acceptance ---------------------------------------------------------------------------
     def push(self, stamp_ns, specific_force_flu, angular_velocity_flu, orientation_xyzw):
@@ -165,12 +184,13 @@ class StreamingEstimator:
         """The hot path: run the single pending sample, if that is what is pending and the
         one-sample step can take it.  Returns ``(stamp_ns, {model: (conflict (3,), fmss,
         drive, |conflict|)})`` or None (then :meth:`flush` does the work)."""
-        if len(self._pending) != 1 or self._ready or self.fast is None or \
-                not self.fast.usable(self.states):
+        fast = self.fast
+        if len(self._pending) != 1 or self._ready or fast is None or \
+                not fast.usable(self.states):
             return None
         stamp, s, w, q = self._pending[0]
-        step = self.fast.step(s, w, q, self.states)
-        if not all(map(math.isfinite, (v for c, *rest in step.values() for v in (*c, *rest)))):
+        step = fast.step(s, w, q, self.states)
+        if not fast.finite:
             # Output guard: never publish NaN; the array path restarts the model (flush).  The
             # sample stays pending, not yet handed to the seats/IN1: flush hands it over once.
             self._restart_models()
@@ -256,8 +276,14 @@ class StreamingEstimator:
 
     @property
     def chunked(self):
-        """The streams fed accepted samples to run in chunks: the seats, IN1."""
-        return tuple(c for c in (self.seats, self.live_in1) if c is not None)
+        """The streams fed accepted samples to run in chunks: the seats, IN1 (kept once the
+        nominal rate is known: both exist from then on; this is read per sample)."""
+        if self._chunked is not None:
+            return self._chunked
+        streams = tuple(c for c in (self.seats, self.live_in1) if c is not None)
+        if self.dt_s is not None:
+            self._chunked = streams
+        return streams
 
     def flush_in1(self):
         """Run IN1 on the samples processed since the last call; returns :meth:`LiveIN1.flush`."""
@@ -424,23 +450,21 @@ class LiveIN1(ChunkedSamples):
 
 
 class RingBuffer:
-    """The last ``size`` floats, kept in a numpy array (no conversion when summarised)."""
+    """The last ``size`` floats (a deque: an append per message on the live path costs no numpy
+    call; :meth:`values` makes the array when the diagnostics summarise them)."""
 
     def __init__(self, size):
-        self._data = np.zeros(int(size))
-        self._n = 0
+        self._data = deque(maxlen=int(size))
 
     def append(self, value, count=1):
         """Append ``value`` ``count`` times (a batch's per-message time, once per message)."""
-        size = self._data.size
         if count == 1:
-            self._data[self._n % size] = value
+            self._data.append(value)
         else:
-            self._data[(self._n + np.arange(min(count, size))) % size] = value
-        self._n += count
+            self._data.extend(repeat(value, min(count, self._data.maxlen)))
 
     def __len__(self):
-        return min(self._n, self._data.size)
+        return len(self._data)
 
     def values(self):
-        return self._data[:len(self)]
+        return np.fromiter(self._data, float, len(self._data))

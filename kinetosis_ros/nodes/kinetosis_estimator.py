@@ -190,10 +190,10 @@ class KinetosisEstimator(Node):
         self._n_published += 1
         if (self._n_published - 1) % self.publish_every:
             return
-        encode = self._cdr_out.encode
+        encode = self._cdr_out.encoder(stamp)
         for m, (c, fmss, drive, norm) in step.items():
-            self.pub_conflict[m].publish(encode(stamp, c[0], c[1], c[2]))
-            self.pub_fmss[m].publish(encode(stamp, fmss, norm, drive))
+            self.pub_conflict[m].publish(encode(c[0], c[1], c[2]))
+            self.pub_fmss[m].publish(encode(fmss, norm, drive))
 
     def outputs(self, out):
         """A batch of samples, in order: the same messages as :meth:`one` for each."""
