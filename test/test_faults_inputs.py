@@ -134,10 +134,8 @@ def test_stamp_faults_into_the_scorer(tmp_path_factory, capsys, fault_tally, fau
 # defect 1: one absurd sample, live path (the estimator's ROS-free core)
 # ---------------------------------------------------------------------------------------------
 def _estimator():
-    try:
-        from kinetosis_ros.models.streaming import StreamingEstimator
-    except ImportError:
-        from kinetosis_ros.nodes.kinetosis_estimator import StreamingEstimator
+    from kinetosis_ros.models.streaming import StreamingEstimator
+
     return StreamingEstimator(sample_rate_hz=100)
 
 

@@ -97,9 +97,9 @@ def test_imu_bytes_that_do_not_decode_are_counted_and_diagnosed(rclpy_context):
                                                 q[k], w[k], s[k]), IMU)) for k in range(3)]
         node.on_imu(raw[0])
         node.on_imu(raw[1][:60])                      # truncated
-        assert "malformed sensor_msgs/Imu: 60 bytes" in node._last_reason
+        assert "malformed sensor_msgs/Imu: 60 bytes" in node.live.last_reason
         node.on_imu(b"\x00\x07\x00\x00" + b"\xff" * 7)  # not plain CDR, and not decodable
-        assert "undecodable sensor_msgs/Imu" in node._last_reason
+        assert "undecodable sensor_msgs/Imu" in node.live.last_reason
         node.on_imu(raw[2])
         c = node.core.counts
         # the lost middle sample is then a one-sample gap, bridged by holding (and counted)

@@ -28,7 +28,7 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
     from kinetosis_ros.io.cdr import Vector3StampedCdr, cdr_header_frame_id, imu_fields
     from kinetosis_ros.models.live_estimator import (LiveEstimator, check_thresholds,
                                                      in1_messages, seat_messages, split_models)
-    from kinetosis_ros.models.streaming import StreamingEstimator  # noqa: F401  (re-exported)
+    from kinetosis_ros.models.streaming import StreamingEstimator
     from kinetosis_ros.nodes.lifecycle import EXECUTORS, run_node
     from kinetosis_ros.nodes.parameters import declare, setter
     from kinetosis_ros.nodes.qos import qos_named, reliable_qos
@@ -138,11 +138,6 @@ class KinetosisEstimator(Node):
         # Outputs are serialised by one struct call and published as bytes (a Vector3Stamped
         # on the wire): cheaper than filling rclpy message objects for rclpy to convert.
         self._cdr_out = Vector3StampedCdr(FRAME_BODY)
-
-    @property
-    def _last_reason(self):
-        """The latest input event's reason (what the next diagnostics give as detail)."""
-        return self.live.last_reason
 
     def _set_batch_size(self, value):
         self.live.batch_size = value
