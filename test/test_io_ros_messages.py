@@ -10,7 +10,8 @@ import pytest
 from kinetosis_ros import contract, errors
 from kinetosis_ros.io import cdr
 from kinetosis_ros.io import ros_messages as rm
-from kinetosis_ros.io.cdr import cdr_header_stamp_ns
+from kinetosis_ros.io.cdr import (cdr_frame_id_other_than, cdr_header_frame_id, cdr_header_stamp_ns,
+                                  imu_cdr_from_arrays)
 from kinetosis_ros.models import frames
 
 TS = rm.default_typestore()
@@ -233,3 +234,18 @@ def test_cdr_header_stamp_reads_both_byte_orders():
     little = bytes([0, 1, 0, 0]) + (7).to_bytes(4, "little") + (9).to_bytes(4, "little")
     big = bytes([0, 0, 0, 0]) + (7).to_bytes(4, "big") + (9).to_bytes(4, "big")
     assert cdr_header_stamp_ns(little) == cdr_header_stamp_ns(big) == 7_000_000_009
+
+
+@pytest.mark.parametrize("frame", ["base_link", "imu_link", "", "base_lin", "base_link2"])
+def test_frame_check_by_bytes_agrees_with_decoding_the_frame_id(frame):
+    """The live estimator's one-comparison frame check says what decoding would: None for the
+    expected frame, the frame id otherwise; big-endian messages are decoded."""
+    raw = imu_cdr_from_arrays([7], frame, [[0.0, 0.0, 0.0, 1.0]], [[0.0] * 3], [[0.0] * 3])[0]
+    other = cdr_frame_id_other_than("base_link")
+    assert cdr_header_frame_id(raw) == frame
+    assert other(raw) == (None if frame == "base_link" else frame)
+    big = bytearray(raw)
+    big[1] = 0x00                                    # CDR_BE: the length reads big-endian
+    n = len(frame) + 1
+    big[12:16] = n.to_bytes(4, "big")
+    assert other(bytes(big)) == (None if frame == "base_link" else frame)

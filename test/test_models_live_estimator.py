@@ -286,3 +286,16 @@ def test_the_callback_time_includes_the_models_and_every_publish():
     assert times[0] == 0.0 and np.allclose(times[1:], 3e-3)   # the first sample starts the models
     values = live.statuses(False, "imu", "base_link", 5.0, 10.0)[0][3]
     assert values["callback_ms_p99"] == pytest.approx(3.0)
+
+
+def test_a_wakeup_looks_for_waiting_samples_once_the_next_is_due():
+    """``behind``: another message can be waiting only once the next sample's nominal stamp
+    has passed (or while the rate and the last stamp are not known)."""
+    live, _ = make_live(cabin=False, in1=False)
+    stamps, s, w, q = pitch_and_heave_motion(2)
+    assert live.behind(0)                                  # nothing accepted yet
+    live.accept(int(stamps[0]), s[0], w[0], q[0], batched=True)
+    step_ns = int(1e9 / RATE_HZ)
+    assert not live.behind(int(stamps[0]) + step_ns - 1)   # keeping up: nothing to look for
+    assert live.behind(int(stamps[0]) + step_ns)           # the next one is due
+    assert live.behind(int(stamps[0]) + 100 * step_ns)     # fallen behind

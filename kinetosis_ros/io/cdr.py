@@ -49,6 +49,23 @@ def cdr_header_frame_id(data):
     return bytes(data[16:16 + max(n - 1, 0)]).decode("utf-8", "replace")
 
 
+def cdr_frame_id_other_than(frame_id):
+    """``f(data)`` for CDR messages with a std_msgs/Header first: None when its
+    ``header.frame_id`` is ``frame_id``, else the one it has (:func:`cdr_header_frame_id`).  The
+    usual case, a little-endian message in the expected frame, is one bytes comparison: the live
+    estimator checks every message."""
+    name = frame_id.encode()
+    expected = (len(name) + 1).to_bytes(4, "little") + name + b"\0"
+    end = 12 + len(expected)
+
+    def other(data):
+        if data[1:2] == b"\x01" and data[12:end] == expected:
+            return None
+        found = cdr_header_frame_id(data)
+        return None if found == frame_id else found
+    return other
+
+
 def cdr_batch_frame_ids(batch):
     """``header.frame_id`` of every message of a batch of CDR messages with a std_msgs/Header
     first (uint32 length incl. NUL at offset 12, the bytes after it), as

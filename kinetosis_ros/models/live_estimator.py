@@ -239,6 +239,15 @@ class LiveEstimator:
         self.core.counts["foreign_frame"] += 1
         self.last_reason = f"IMU frame_id {frame_id!r}, expected {expected!r}"
 
+    def behind(self, now_ns):
+        """Whether another sample may already be waiting: the next one's nominal stamp is not
+        after ``now_ns`` (a clock like the stamps'), or the rate is not known yet.  A node that
+        keeps up finds nothing waiting behind the message that woke it, and looking costs a take
+        per wake-up; if the source's clock runs ahead of ``now_ns``, each message comes in a
+        wake-up of its own, which gives the same outputs (the one-by-one path)."""
+        last, dt_s = self.core.last_stamp_ns, self.core.dt_s
+        return last is None or dt_s is None or now_ns >= last + dt_s * 1e9
+
     def end_batch(self, started_s=None, n_messages=1, clock=time.perf_counter):
         """The wake-up is over: run its samples (when ``batch_size`` wait), then keep its
         processing time for ``n_messages`` messages: from ``started_s`` (a ``clock()`` reading

@@ -254,6 +254,11 @@ class StreamingEstimator:
         return self._fast
 
     @property
+    def last_stamp_ns(self):
+        """Stamp of the last accepted sample, ns (None before the first)."""
+        return self._last_stamp_ns
+
+    @property
     def pending(self):
         return len(self._pending)
 
@@ -389,6 +394,11 @@ class ChunkedSamples:
     def add(self, stamp_ns, specific_force_flu, angular_velocity_flu, orientation_xyzw):
         self._samples.append((int(stamp_ns), specific_force_flu, angular_velocity_flu,
                               orientation_xyzw))
+
+    @property
+    def last_stamp_ns(self):
+        """Stamp of the last accepted sample, ns (None before the first)."""
+        return self._last_stamp_ns
 
     @property
     def pending(self):

@@ -25,7 +25,7 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
                                         TOPIC_FMSS, TOPIC_IMU, TOPIC_ODOM, model_topic,
                                         score_topic, seat_topic)
     from kinetosis_ros.errors import InputError
-    from kinetosis_ros.io.cdr import Vector3StampedCdr, cdr_header_frame_id, imu_fields
+    from kinetosis_ros.io.cdr import Vector3StampedCdr, cdr_frame_id_other_than, imu_fields
     from kinetosis_ros.models.live_estimator import (LiveEstimator, check_thresholds,
                                                      in1_messages, seat_messages, split_models)
     from kinetosis_ros.models.streaming import StreamingEstimator
@@ -83,6 +83,7 @@ class KinetosisEstimator(Node):
         self.frame_id = declare(self, "imu_frame_id", FRAME_BODY, "frame_id the IMU samples "
                                 "must have (base_link = head frame); others are used as if in "
                                 "it, counted and diagnosed (no tf2); '' accepts any")
+        self._other_frame = cdr_frame_id_other_than(self.frame_id)
         diag_period = declare(self, "diagnostics_period_s", 1.0, "diagnostics period, s of "
                               "input stamps (node clock while no input arrives)",
                               low=0.01, high=3600.0)
@@ -145,12 +146,12 @@ class KinetosisEstimator(Node):
     # -- inputs -------------------------------------------------------------------------------
     def on_imu(self, msg):
         """A wake-up: this ``sensor_msgs/Imu`` (CDR bytes or a message object) and every one
-        waiting behind it, up to ``max_batch``, as one batch."""
+        waiting behind it (when its successor is due: ``behind``), up to ``max_batch``."""
         t0 = time.perf_counter()
         batched = self.max_batch > 1
         self._take_imu(msg, batched)
         n = 1
-        if batched:
+        if batched and self.live.behind(time.time_ns()):
             handle = self._imu_sub.handle
             with handle:
                 while n < self.max_batch:
@@ -167,7 +168,7 @@ class KinetosisEstimator(Node):
         except InputError as exc:
             self.live.reject("malformed", str(exc))
             return
-        frame = cdr_header_frame_id(msg) if self.frame_id and isinstance(msg, bytes) else None
+        frame = self._other_frame(msg) if self.frame_id and isinstance(msg, bytes) else None
         self.live.accept_imu(fields, frame, self.frame_id, batched)
 
     def _half(self, accept, *fields):
