@@ -44,3 +44,23 @@ def test_repair_of_empty_directory_is_input_error(tmp_path):
 
     with pytest.raises(InputError, match="no .mcap"):
         repair_bag(tmp_path)
+
+
+def test_repair_main_exit_codes_and_output(tmp_path, capsys):
+    """``recorder --repair`` without ROS: 2 and one line for bad input, 0 and the JSON result
+    for a bag that needs nothing."""
+    import json
+
+    from kinetosis_ros.io.recording import BagWriter, repair_main
+
+    assert repair_main(["--repair", str(tmp_path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err == f"recorder: error: {tmp_path}: no .mcap file to repair\n"
+    bag = tmp_path / "bag"
+    writer = BagWriter(bag)
+    writer.add_topic("/fmss", "std_msgs/msg/Float64")
+    writer.write("/fmss", T0_NS, bytes([0, 1, 0, 0]) + struct.pack("<d", 1.5))
+    writer.close()
+    assert repair_main(["--repair", str(bag)]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["repaired"] is False and err == ""

@@ -79,3 +79,22 @@ def test_launch_file_is_valid_python_and_guarded():
             module.generate_launch_description()
     else:  # a ROS 2 install: the description builds
         assert module.generate_launch_description().entities
+
+
+def test_topic_entry_parameters_share_one_parser():
+    """``topic:count`` (plant_sim wait_subscribers) and ``/topic=pkg/msg/Type`` (recorder
+    topic_types): empty entries skipped, a malformed one named in an InputError."""
+    from kinetosis_ros.errors import InputError
+    from kinetosis_ros.nodes.parameters import parse_topic_counts, parse_topic_types
+
+    assert parse_topic_counts(["", "odom:1", "a:b:3"], "wait_subscribers") == \
+        {"odom": 1, "a:b": 3}
+    assert parse_topic_types(["", "/imu=sensor_msgs/msg/Imu"], "topic_types") == \
+        {"/imu": "sensor_msgs/msg/Imu"}
+    with pytest.raises(InputError) as exc:
+        parse_topic_counts(["odom:x"], "wait_subscribers")
+    assert str(exc.value) == "wait_subscribers entry 'odom:x': expected 'topic:count'"
+    for bad in ("imu=sensor_msgs/msg/Imu", "/imu", "/imu=Imu"):
+        with pytest.raises(InputError) as exc:
+            parse_topic_types([bad], "topic_types")
+        assert str(exc.value) == f"topic_types entry {bad!r}: expected '/topic=pkg/msg/Type'"

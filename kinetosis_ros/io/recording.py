@@ -7,7 +7,7 @@ pending MCAP chunk and flushes the file whenever asked (the recorder node does i
 power loss) leaves a file whose complete chunks hold everything up to the last flush; only the
 summary section and metadata.yaml are missing.  :func:`repair_bag` rebuilds both from the
 readable records (read by :mod:`kinetosis_ros.io.mcap_records`, the same scan the bag
-reader falls back to).
+reader falls back to); :func:`repair_main` is ``recorder --repair`` on top of it.
 """
 from __future__ import annotations
 
@@ -236,6 +236,36 @@ def _write_repaired(tmp, schemas, channels, messages, reason):
         writer._writer.set_custom_data(PARTIAL_KEY, reason)
     writer.close()
     return dict(writer.counts)
+
+
+def repair_main(argv, prog="recorder"):
+    """``<prog> --repair BAG_DIR`` (the recorder's repair mode, ROS-free): :func:`repair_bag`,
+    its result as one JSON line on stdout; returns the exit code: 0 repaired (nothing lost), 1
+    repaired but data was lost to damage (the bag is labelled partial), 2 bad input, 3 internal
+    error, each with one line on stderr, never a traceback."""
+    import argparse
+    import json
+    import sys
+
+    parser = argparse.ArgumentParser(prog=f"{prog} --repair",
+                                     description="rebuild summary and metadata.yaml")
+    parser.add_argument("--repair", required=True, metavar="BAG_DIR")
+    ns = parser.parse_args(argv)
+    try:
+        result = repair_bag(ns.repair)
+    except InputError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - last resort: a clear line, not a traceback
+        print(f"{prog}: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 3
+    print(json.dumps(result))
+    if result["truncated"]:
+        # Exit 1: partial result, labelled in the bag (custom_data kinetosis.partial).
+        print(f"{prog}: {ns.repair}: repaired, but data was lost: {result['reason']} "
+              "(the bag is labelled partial)", file=sys.stderr)
+        return 1
+    return 0
 
 
 def rosbags_qos(profile):

@@ -88,15 +88,37 @@ def _apply(node, live, params):
     return SetParametersResult(successful=True)
 
 
-def parse_topic_counts(entries, name):
-    """``['topic:count', ...]`` (a string-array parameter) -> ``{topic: count}``; empty entries
-    are skipped (a ROS string array cannot be empty); InputError naming ``name`` otherwise."""
+def parse_topic_entries(entries, name, form, split):
+    """A string-array parameter of ``topic<sep>value`` entries -> ``{topic: value}``.
+
+    ``split(entry)`` returns ``(topic, value)``, or None when the entry is malformed: then
+    InputError ``"<name> entry '<entry>': expected '<form>'"``.  Empty entries are skipped (a
+    ROS string array cannot be empty, so the default of such a parameter is ``[""]``).
+    """
     out = {}
     for entry in entries:
         if not entry:
             continue
-        topic, sep, count = entry.rpartition(":")
-        if not sep or not count.isdigit():
-            raise InputError(f"{name} entry {entry!r}: expected 'topic:count'")
-        out[topic] = int(count)
+        parsed = split(entry)
+        if parsed is None:
+            raise InputError(f"{name} entry {entry!r}: expected '{form}'")
+        topic, value = parsed
+        out[topic] = value
     return out
+
+
+def parse_topic_counts(entries, name):
+    """``['topic:count', ...]`` -> ``{topic: count}`` (:func:`parse_topic_entries`)."""
+    def split(entry):
+        topic, sep, count = entry.rpartition(":")
+        return (topic, int(count)) if sep and count.isdigit() else None
+    return parse_topic_entries(entries, name, "topic:count", split)
+
+
+def parse_topic_types(entries, name):
+    """``['/topic=pkg/msg/Type', ...]`` -> ``{topic: type}`` (:func:`parse_topic_entries`)."""
+    def split(entry):
+        topic, sep, msgtype = entry.partition("=")
+        ok = sep and topic.startswith("/") and msgtype.count("/") == 2
+        return (topic, msgtype) if ok else None
+    return parse_topic_entries(entries, name, "/topic=pkg/msg/Type", split)

@@ -7,7 +7,7 @@ read it.
 Crash safety: the pending MCAP chunk is closed and the file flushed every ``flush_period_s``
 seconds (wall clock) and whenever it exceeds ``chunk_bytes``, so a killed recorder (SIGKILL,
 power loss) leaves a file whose complete chunks hold everything up to the last flush;
-``recorder --repair DIR`` (:func:`kinetosis_ros.io.recording.repair_bag`) rebuilds the summary
+``recorder --repair DIR`` (:func:`kinetosis_ros.io.recording.repair_main`) rebuilds the summary
 and metadata.yaml from the readable records.  Every callback takes the whole queue of its topic,
 so the recorder stays up with the live stream on a loaded machine.  Ctrl-C and SIGTERM write
 what DDS delivered before the signal (at most :data:`DRAIN_MAX_S`) and close the bag cleanly,
@@ -20,8 +20,6 @@ from __future__ import annotations
 from kinetosis_ros.nodes.signals import startup_guard
 
 with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
-    import argparse
-    import json
     import re
     import sys
     import time
@@ -30,25 +28,13 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
 
     from kinetosis_ros.errors import InputError
     from kinetosis_ros.io.cdr import cdr_header_stamp_ns
-    from kinetosis_ros.io.recording import BagWriter, repair_bag, rosbags_qos
+    from kinetosis_ros.io.recording import BagWriter, repair_main, rosbags_qos
     from kinetosis_ros.io.ros_messages import message_class
     from kinetosis_ros.nodes.lifecycle import run_node
-    from kinetosis_ros.nodes.parameters import declare
+    from kinetosis_ros.nodes.parameters import declare, parse_topic_types
     from kinetosis_ros.nodes.qos import reliable_qos, sensor_qos
 
 DEFAULT_EXCLUDE = r"^/(rosout|parameter_events)$"
-
-
-def _parse_topic_types(entries):
-    out = {}
-    for entry in entries:
-        if not entry:
-            continue
-        topic, sep, msgtype = entry.partition("=")
-        if not sep or not topic.startswith("/") or msgtype.count("/") != 2:
-            raise InputError(f"topic_types entry {entry!r}: expected '/topic=pkg/msg/Type'")
-        out[topic] = msgtype
-    return out
 
 
 class Recorder(Node):
@@ -78,8 +64,9 @@ class Recorder(Node):
         self.output = declare(self, "output", default_out, "bag directory to create")
         self.topics = [t for t in declare(self, "topics", [""],
                        "topics to record; empty = all") if t]
-        types = _parse_topic_types(declare(self, "topic_types", [""],
-                                   "'/topic=pkg/msg/Type' entries subscribed at start"))
+        types = parse_topic_types(declare(self, "topic_types", [""],
+                                  "'/topic=pkg/msg/Type' entries subscribed at start"),
+                                  "topic_types")
         self.exclude = re.compile(declare(self, "exclude", DEFAULT_EXCLUDE,
                                           "regex of topics not recorded with 'all'"))
         self.stamp_source = declare(self, "stamp_source", "receive",
@@ -243,34 +230,9 @@ def drain_delivered(node, lifecycle):
 def main(args=None):
     """Entry point: ``recorder [--repair BAG_DIR] [--ros-args ...]``."""
     argv = list(sys.argv[1:] if args is None else args)
-    if argv and argv[0] == "--repair":
+    if argv and argv[0] == "--repair":     # ROS-free: io.recording.repair_main
         return repair_main(argv)
     return run_node(Recorder, [sys.argv[0], *argv], drain=drain_delivered)
-
-
-def repair_main(argv):
-    """``recorder --repair BAG_DIR``: rebuild the summary and metadata.yaml of a killed or
-    damaged bag.  Exit 0 repaired (nothing lost), 1 repaired but data was lost to damage (the bag
-    is labelled partial), 2 bad input, 3 internal error."""
-    parser = argparse.ArgumentParser(prog="recorder --repair",
-                                     description="rebuild summary and metadata.yaml")
-    parser.add_argument("--repair", required=True, metavar="BAG_DIR")
-    ns = parser.parse_args(argv)
-    try:
-        result = repair_bag(ns.repair)
-    except InputError as exc:
-        print(f"recorder: error: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # noqa: BLE001 - last resort: a clear line, not a traceback
-        print(f"recorder: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 3
-    print(json.dumps(result))
-    if result["truncated"]:
-        # Exit 1: partial result, labelled in the bag (custom_data kinetosis.partial).
-        print(f"recorder: {ns.repair}: repaired, but data was lost: {result['reason']} "
-              "(the bag is labelled partial)", file=sys.stderr)
-        return 1
-    return 0
 
 
 if __name__ == "__main__":
