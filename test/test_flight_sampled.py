@@ -14,7 +14,8 @@ from kinetosis_ros.flight.acah import Gains
 from kinetosis_ros.flight.design import design_preset
 from kinetosis_ros.flight.plant import westland_lynx_hover
 from kinetosis_ros.flight.sampled import (DiscreteACAH, DiscretePlant, HoverSensors,
-                                          LockstepWatch, StudyTurbulence, simulate_loop)
+                                          InputTimeout, LockstepWatch, SampledRun,
+                                          StudyTurbulence, simulate_loop)
 from kinetosis_ros.models.frames import imu_from_body_states
 from kinetosis_ros.models.pipeline import fmss_from_imu
 
@@ -151,3 +152,29 @@ def test_lockstep_watch_resends_every_period_then_gives_up():
     assert watch.poll(50.0) == (False, False, 0.0)
     watch.start(60.0)                                         # next sample: a fresh period
     assert watch.poll(64.0)[:2] == (False, False)
+
+
+def test_sampled_run_stamps_end_and_exit_codes():
+    run = SampledRun(rate_hz=100.0, duration_s=0.05)
+    assert (run.dt_ns, run.n_samples) == (10_000_000, 6)     # t = 0 .. duration: both ends
+    run.t0_ns = 7
+    assert run.stamp_ns(3) == 7 + 30_000_000
+    assert [run.advance() for _ in range(6)] == [False] * 5 + [True]
+    assert run.done and run.exit_code == 0
+    run.fail("diverged")
+    assert (run.failed, run.exit_code) == ("diverged", 1)
+    cut = SampledRun(100.0, 1.0)
+    assert cut.interrupt(15) and cut.exit_code == 128 + 15   # SIGTERM before the end
+    open_ended = SampledRun(100.0, 0.0)                      # until stopped: no end, no cut
+    assert open_ended.n_samples == 0 and not open_ended.advance()
+    assert not open_ended.interrupt(2) and open_ended.exit_code == 0
+
+
+def test_input_timeout_is_stale_only_after_a_first_message():
+    watch = InputTimeout(0.5)
+    assert not watch.stale(100.0) and not watch.active(100.0) and watch.age(100.0) is None
+    watch.heard(10.0)
+    assert watch.active(10.5) and not watch.stale(10.5) and watch.age(10.25) == 0.25
+    assert watch.stale(10.6) and not watch.active(10.6)
+    watch.heard(11.0)                                         # back
+    assert watch.active(11.1)

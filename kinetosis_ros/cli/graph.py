@@ -357,7 +357,7 @@ def run_graph(args, bag, log_dir):
 
 
 def plant_failure(code):
-    """What a non-zero exit code of plant_sim means (see nodes.plant_sim.PlantSim.exit_code)."""
+    """What a non-zero exit code of plant_sim means (see flight.sampled.SampledRun.exit_code)."""
     import signal
 
     if code is not None and code > 128:

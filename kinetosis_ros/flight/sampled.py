@@ -5,7 +5,9 @@ nodes (``plant_sim``, ``acah_controller``) step it one sample per message.  Thes
 that sampled loop, ROS-free: :class:`HoverSimulation` (zero-order-hold plant + the study's CETI
 turbulence realisation), :class:`HoverSensors` (what ``plant_sim`` publishes of it: odometry,
 IMU and acceleration in the ROS frames), :class:`DiscreteACAH` (Tustin-discretised control law)
-and :func:`simulate_loop` (both in one process, for tests and for comparing with the study).
+and :func:`simulate_loop` (both in one process, for tests and for comparing with the study);
+the nodes' timing of it: :class:`SampledRun` (stamp grid, end, exit code),
+:class:`LockstepWatch` and :class:`InputTimeout` (a late or silent peer).
 """
 from __future__ import annotations
 
@@ -237,6 +239,78 @@ class LockstepWatch:
         if resend:
             self._resent_after += self.resend_after_s
         return resend, waited > self.timeout_s, waited
+
+
+class InputTimeout:
+    """Real time's patience with a silent input, ROS-free: the input is stale once nothing came
+    for ``timeout_s`` (wall-clock seconds, ``time.monotonic``); never before its first message
+    (a peer not started yet is not a peer gone)."""
+
+    def __init__(self, timeout_s):
+        self.timeout_s = timeout_s
+        self.last = None            # when the latest message came
+
+    def heard(self, now):
+        self.last = now
+
+    def age(self, now):
+        """Seconds since the latest message (None before the first)."""
+        return None if self.last is None else now - self.last
+
+    def stale(self, now):
+        return self.last is not None and now - self.last > self.timeout_s
+
+    def active(self, now):
+        """Heard, and not stale: a message now is not a come-back."""
+        return self.last is not None and not self.stale(now)
+
+
+class SampledRun:
+    """Where a sampled run is and how it ended, ROS-free: sample ``k`` on the stamp grid
+    ``t0_ns + k * dt_ns`` (``t0_ns`` set when the run starts), ``n_samples`` for a run with a
+    duration (0 = until stopped), and the process exit code of its end."""
+
+    def __init__(self, rate_hz, duration_s):
+        self.duration_s = duration_s
+        self.dt_s = 1.0 / rate_hz
+        self.dt_ns = int(round(self.dt_s * 1e9))
+        self.n_samples = int(round(duration_s * rate_hz)) + 1 if duration_s else 0
+        self.k = 0
+        self.t0_ns = None
+        self.done = False
+        self.failed = None              # the reason the run failed
+        self.interrupted_by = None      # the signal that cut a run with a duration short
+
+    def stamp_ns(self, k):
+        return self.t0_ns + k * self.dt_ns
+
+    def advance(self):
+        """Sample k is out: on to k + 1.  At the end of the duration the run is done: True."""
+        self.k += 1
+        if self.n_samples and self.k >= self.n_samples:
+            self.done = True
+            return True
+        return False
+
+    def fail(self, reason):
+        self.failed, self.done = reason, True
+
+    def interrupt(self, signum):
+        """A stop signal before the end: True (and remembered) when the run had a duration."""
+        if self.n_samples:
+            self.interrupted_by = signum
+        return bool(self.n_samples)
+
+    @property
+    def exit_code(self):
+        """1: failed (diverged, lock-step input missing); 128 + signal (the shell's convention):
+        a run with a duration interrupted before its end (``kinetosis graph`` tells it from a
+        complete one, ``cli.graph.plant_failure``); else 0."""
+        if self.failed:
+            return 1
+        if self.interrupted_by is not None:
+            return 128 + int(self.interrupted_by)
+        return 0
 
 
 def simulate_loop(design, n_samples, dt_s, turbulence="medium", seed=1, scale=1.0):

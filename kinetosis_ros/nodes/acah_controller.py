@@ -39,7 +39,7 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
                                         TOPIC_COMMAND, TOPIC_CONTROLS, TOPIC_DIAGNOSTICS,
                                         TOPIC_ODOM)
     from kinetosis_ros.errors import InputError
-    from kinetosis_ros.flight.sampled import DiscreteACAH
+    from kinetosis_ros.flight.sampled import DiscreteACAH, InputTimeout
     from kinetosis_ros.models.frames import body_state_from_odometry_scalar
     from kinetosis_ros.nodes.lifecycle import run_node
     from kinetosis_ros.nodes.parameters import declare
@@ -75,7 +75,7 @@ class AcahController(Node):
         self.input_timeout_s = declare(self, "input_timeout_s", 0.5, "no odometry for this long "
                                        "(wall s): hold neutral controls, report ERROR",
                                        low=0.01, high=3600.0)
-        self._last_odom_wall = None
+        self.odom_watch = InputTimeout(self.input_timeout_s)
         self._next_diag = 0.0
         self.stale = False
         self.counts = dict(odometry=0, skipped=0, non_finite=0, stale_periods=0, restarts=0)
@@ -144,7 +144,7 @@ class AcahController(Node):
             return
         self.last_stamp = stamp
         self.counts["odometry"] += 1
-        self._last_odom_wall = time.monotonic()
+        self.odom_watch.heard(time.monotonic())
         if self.stale:
             self.stale = False
             self.get_logger().info("odometry is back: control law active")
@@ -160,10 +160,8 @@ class AcahController(Node):
 
     def on_watchdog(self):
         """Odometry stale: neutral controls (the trim) instead of the last answer."""
-        if self._last_odom_wall is None:
-            return      # not started yet: the plant waits for us, nothing to hold
-        if time.monotonic() - self._last_odom_wall <= self.input_timeout_s:
-            return
+        if not self.odom_watch.stale(time.monotonic()):
+            return      # fresh, or not started yet (the plant waits for us, nothing to hold)
         if not self.stale:
             self.stale = True
             self.counts["stale_periods"] += 1
@@ -182,7 +180,7 @@ class AcahController(Node):
                                                    build_diagnostic_status, rclpy_types)
 
         if self.stale:
-            age = time.monotonic() - self._last_odom_wall
+            age = self.odom_watch.age(time.monotonic())
             level, message = DIAG_ERROR, f"no odometry for {age:.1f} s: holding neutral controls"
         else:
             level, message = DIAG_OK, "ok"

@@ -26,7 +26,7 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
     from kinetosis_ros.contract import (CONTROL_NAMES, FRAME_BODY, FRAME_WORLD, TOPIC_ACCEL,
                                         TOPIC_CLOCK, TOPIC_CONTROLS, TOPIC_IMU, TOPIC_ODOM,
                                         TURBULENCE_LEVELS)
-    from kinetosis_ros.flight.sampled import HoverSensors, LockstepWatch
+    from kinetosis_ros.flight.sampled import HoverSensors, InputTimeout, LockstepWatch, SampledRun
     from kinetosis_ros.io.ros_messages import (controls_from_joint_state, fill_accel_stamped,
                                                fill_imu, fill_odometry, set_stamp)
     from kinetosis_ros.nodes.lifecycle import run_node
@@ -40,9 +40,8 @@ class PlantSim(Node):
     def __init__(self, **node_kwargs):
         super().__init__("plant_sim", **node_kwargs)
         self.rate_hz = declare(self, "rate_hz", 100.0, "sample rate, Hz", low=1.0, high=10000.0)
-        self.duration_s = declare(self, "duration_s", 0.0, "simulated duration, s (0 = run "
-                                  "until stopped); the node exits when it is reached",
-                                  low=0.0, high=1e7)
+        duration_s = declare(self, "duration_s", 0.0, "simulated duration, s (0 = run until "
+                             "stopped); the node exits when it is reached", low=0.0, high=1e7)
         self.lockstep = declare(self, "lockstep", False, "lock-step mode: publish /clock, wait "
                                 "for the control input of every sample (deterministic)")
         self.seed = declare(self, "seed", 1, "turbulence random seed", low=0, high=2**31 - 1)
@@ -67,23 +66,16 @@ class PlantSim(Node):
                                           "control input for this long (wall s) -> neutral "
                                           "controls (the trim) until it comes back",
                                           low=0.01, high=3600.0)
-        self._last_controls_wall = None
-        self.interrupted_by = None      # the signal that cut a run with a duration short
-        self.dt_s = 1.0 / self.rate_hz
-        self.dt_ns = int(round(self.dt_s * 1e9))
-        self.sensors = HoverSensors.lynx(self.dt_s, self.turbulence, self.seed, scale, x0)
+        self.controls_watch = InputTimeout(self.controls_timeout_s)
+        self.run = SampledRun(self.rate_hz, duration_s)     # k, stamps, end, exit code
+        self.sensors = HoverSensors.lynx(self.run.dt_s, self.turbulence, self.seed, scale, x0)
 
         from geometry_msgs.msg import AccelStamped
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Imu, JointState
 
-        self.n_samples = int(round(self.duration_s * self.rate_hz)) + 1 if self.duration_s else 0
         self.u = np.zeros(4)            # latest control input, % (held in real time)
-        self.k = 0
-        self.t0_ns = None
-        self.done = False
-        self.failed = None
         qos = reliable_qos(depth)
         self.pub_odom = self.create_publisher(Odometry, TOPIC_ODOM, qos)
         self.pub_imu = self.create_publisher(Imu, TOPIC_IMU, qos)
@@ -107,7 +99,7 @@ class PlantSim(Node):
         self.get_logger().info(
             f"{'lock-step' if self.lockstep else 'real-time'} at {self.rate_hz:g} Hz, "
             f"turbulence {self.turbulence} x{scale:g}, seed {self.seed}, "
-            f"duration {self.duration_s:g} s")
+            f"duration {duration_s:g} s")
 
     # -- one sample ---------------------------------------------------------------------------
     def publish_state(self, t_ns):
@@ -123,44 +115,31 @@ class PlantSim(Node):
         fill_accel_stamped(self._msg_accel, t_ns, linear, angular)
         self.pub_accel.publish(self._msg_accel)
         finite = self.sensors.advance(self.u)
-        self.k += 1
+        reached_end = self.run.advance()
         if not finite:
-            self.fail(f"plant state diverged at sample {self.k}")
-        if self.n_samples and self.k >= self.n_samples:
+            self.fail(f"plant state diverged at sample {self.run.k}")
+        if reached_end:
             self.finish()
 
     @property
     def exit_code(self):
-        """1: failed (diverged, lock-step input missing); 128 + signal (the shell's convention):
-        a run with a duration interrupted before its end (``kinetosis graph`` tells it from a
-        complete one); else 0."""
-        if self.failed:
-            return 1
-        if self.interrupted_by is not None:
-            return 128 + int(self.interrupted_by)
-        return 0
-
-    def stamp_ns(self, k):
-        return self.t0_ns + k * self.dt_ns
+        """The run's (:attr:`kinetosis_ros.flight.sampled.SampledRun.exit_code`)."""
+        return self.run.exit_code
 
     # -- real time ----------------------------------------------------------------------------
     def on_realtime_timer(self):
-        if self.done:
+        if self.run.done:
             return
         t_ns = self.get_clock().now().nanoseconds
-        if self.t0_ns is None:
-            self.t0_ns = t_ns
-        if self._controls_stale() and self.u.any():
+        if self.run.t0_ns is None:
+            self.run.t0_ns = t_ns
+        if self.controls_watch.stale(time.monotonic()) and self.u.any():
             # The controller is gone: fly the trim rather than its last answer for ever.
             self.get_logger().error(f"no control input for {self.controls_timeout_s:g} s: "
                                     "neutral controls")
             self.u = np.zeros(4)
         self.publish_state(t_ns)
         self.publish_motion_and_advance(t_ns)
-
-    def _controls_stale(self):
-        return self._last_controls_wall is not None and \
-            time.monotonic() - self._last_controls_wall > self.controls_timeout_s
 
     # -- lock-step ----------------------------------------------------------------------------
     def on_start_timer(self):
@@ -174,15 +153,15 @@ class PlantSim(Node):
             return
         self._start_timer.cancel()
         if self.lockstep:
-            self.t0_ns = 0
+            self.run.t0_ns = 0
             self.get_logger().info("lock-step loop starts")
             self.start_sample()
         else:
             self.get_logger().info("real-time loop starts")
-            self.create_timer(self.dt_s, self.on_realtime_timer)
+            self.create_timer(self.run.dt_s, self.on_realtime_timer)
 
     def start_sample(self):
-        t_ns = self.stamp_ns(self.k)
+        t_ns = self.run.stamp_ns(self.run.k)
         set_stamp(self._msg_clock.clock, t_ns)
         self.pub_clock.publish(self._msg_clock)
         self.publish_state(t_ns)
@@ -193,16 +172,17 @@ class PlantSim(Node):
     _watchdog = None
 
     def on_watchdog(self):
-        if self.done:
+        if self.run.done:
             return
         resend, give_up, waited = self.watch.poll(time.monotonic())
         if resend:      # a controller restarted since odometry k went out never saw it
-            self.get_logger().warning(f"no control input for sample {self.k} after "
+            self.get_logger().warning(f"no control input for sample {self.run.k} after "
                                       f"{waited:.1f} s: odometry sent again")
             self.pub_clock.publish(self._msg_clock)
             self.pub_odom.publish(self._msg_odom)
         if give_up:
-            self.fail(f"no control input for sample {self.k} (t = {self.stamp_ns(self.k) * 1e-9:.3f}"
+            k = self.run.k
+            self.fail(f"no control input for sample {k} (t = {self.run.stamp_ns(k) * 1e-9:.3f}"
                       f" s) within {self.lockstep_timeout_s:g} s: is acah_controller running?")
 
     def on_controls(self, msg):
@@ -212,27 +192,28 @@ class PlantSim(Node):
             return
         if not self.lockstep:
             self.u = u
-            if self._last_controls_wall is None or self._controls_stale():
+            now = time.monotonic()
+            if not self.controls_watch.active(now):     # first, or back after a silence
                 self.get_logger().info("control input active")
-            self._last_controls_wall = time.monotonic()
+            self.controls_watch.heard(now)
             return
-        if self.done or self.t0_ns is None or stamp != self.stamp_ns(self.k):
+        run = self.run
+        if run.done or run.t0_ns is None or stamp != run.stamp_ns(run.k):
             return  # a stale or foreign input: lock-step only takes the one for sample k
         self.u = u
         self.watch.answered()
         self.publish_motion_and_advance(stamp)
-        if not self.done:
+        if not self.run.done:
             self.start_sample()
 
     # -- end ----------------------------------------------------------------------------------
     def finish(self):
-        self.done = True
-        self.get_logger().info(f"done: {self.k} samples, t = {self.k * self.dt_s:.3f} s simulated")
+        k = self.run.k
+        self.get_logger().info(f"done: {k} samples, t = {k * self.run.dt_s:.3f} s simulated")
 
     def fail(self, reason):
         self.get_logger().error(reason)
-        self.failed = reason
-        self.done = True
+        self.run.fail(reason)
 
     def wait_delivered(self, timeout_s=5.0):
         """Before exiting: let reliable subscribers acknowledge the last samples (at most
@@ -246,17 +227,18 @@ def wait_delivered_when_done(node, lifecycle):
     """Drain: once the duration is reached, the last samples reach the reliable subscribers
     before the publishers go away (not after Ctrl-C: then nobody waits for them).  A run with
     a duration stopped by a signal before its end says so (exit code 128 + signal)."""
-    if node.done:
+    run = node.run
+    if run.done:
         node.wait_delivered()
-    elif lifecycle.signalled and node.n_samples:
-        node.interrupted_by = lifecycle.flag.signum
+    elif lifecycle.signalled and run.interrupt(lifecycle.flag.signum):
         node.get_logger().warning(
-            f"interrupted at sample {node.k} of {node.n_samples} "
-            f"(t = {node.k * node.dt_s:.3f} s of {node.duration_s:g} s)")
+            f"interrupted at sample {run.k} of {run.n_samples} "
+            f"(t = {run.k * run.dt_s:.3f} s of {run.duration_s:g} s)")
 
 
 def main(args=None):
-    return run_node(PlantSim, args, stop=lambda node: node.done, drain=wait_delivered_when_done)
+    return run_node(PlantSim, args, stop=lambda node: node.run.done,
+                    drain=wait_delivered_when_done)
 
 
 if __name__ == "__main__":
