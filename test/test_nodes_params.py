@@ -91,9 +91,10 @@ def test_topic_entry_parameters_share_one_parser():
         {"odom": 1, "a:b": 3}
     assert parse_topic_types(["", "/imu=sensor_msgs/msg/Imu"], "topic_types") == \
         {"/imu": "sensor_msgs/msg/Imu"}
-    with pytest.raises(InputError) as exc:
-        parse_topic_counts(["odom:x"], "wait_subscribers")
-    assert str(exc.value) == "wait_subscribers entry 'odom:x': expected 'topic:count'"
+    for bad in ("odom:x", "odom:\u00b2", "odom:\u0663", "odom:-1", "odom"):   # superscript 2, Arabic 3
+        with pytest.raises(InputError) as exc:
+            parse_topic_counts([bad], "wait_subscribers")
+        assert str(exc.value) == f"wait_subscribers entry {bad!r}: expected 'topic:count'"
     for bad in ("imu=sensor_msgs/msg/Imu", "/imu", "/imu=Imu"):
         with pytest.raises(InputError) as exc:
             parse_topic_types([bad], "topic_types")

@@ -111,7 +111,8 @@ def parse_topic_counts(entries, name):
     """``['topic:count', ...]`` -> ``{topic: count}`` (:func:`parse_topic_entries`)."""
     def split(entry):
         topic, sep, count = entry.rpartition(":")
-        return (topic, int(count)) if sep and count.isdigit() else None
+        # isdecimal, not isdigit: "²" is a digit that int() refuses (a traceback, not an error)
+        return (topic, int(count)) if sep and count.isdecimal() and count.isascii() else None
     return parse_topic_entries(entries, name, "topic:count", split)
 
 
