@@ -16,6 +16,9 @@ The node as shipped takes every IMU message waiting in one wake-up and runs them
 * latency = FMSS receive time at the listener - IMU stamp, for every message (the target, p99
   < 5 ms; it bounds the publish latency from above), and publish time - stamp in the node
   (``publish_latency_*``);
+* waited for wake-up = the entry of the wake-up that took a message - its stamp, per message
+  (``waited_for_wakeup_*``): the part of the latency before the node's code runs (transport,
+  executor, scheduling);
 * dropped = IMU samples without an FMSS of both models, plus gaps the node filled.
 
 Checks: nothing dropped, the two p99 targets, and the FMSS values equal to the offline core
@@ -162,13 +165,17 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
     taken = messages > 0
     per_message_s = np.repeat(wakeup_s[taken] / messages[taken], messages[taken])
     callback_cpu_s = np.asarray(est.get("callback_cpu_s", []))
-    # How late each wake-up began: its entry (system clock) - the stamp of its first message
-    # (messages are taken in order, none dropped: the checks say so).  Delivery and scheduling
-    # before the node's code runs; the latency minus this is the node's own share.
+    # How long each message waited before the node woke to it: the wake-up's entry (system
+    # clock) - the message's stamp, for every message the wake-up took (in order, none dropped:
+    # the checks say so).  Delivery and scheduling, before the node's code runs; the latency
+    # minus this is the node's own share.  Per message, so that a stall that a single wake-up
+    # catches up on weighs as many messages as it delayed.
     entry_ns = np.asarray(est.get("callback_entry_ns", []), np.int64)
-    first = np.concatenate([[0], np.cumsum(messages[taken])[:-1]]).astype(np.int64)
-    arrival_s = ((entry_ns[taken] - stamps[first.clip(max=n - 1)]) * 1e-9
-                 if entry_ns.size == taken.size else np.array([]))
+    waited_s = np.array([])
+    if entry_ns.size == taken.size:
+        counts_taken = messages[taken]
+        index = np.arange(int(counts_taken.sum())).clip(max=n - 1)
+        waited_s = (np.repeat(entry_ns[taken], counts_taken) - stamps[index]) * 1e-9
     counts = est["counts"]
 
     received = {}
@@ -224,7 +231,7 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
         **{f"latency_{k}_ms": v for k, v in latency.items()},
         **{f"publish_latency_{k}_ms": v for k, v in _ms(publish_latency_s).items()},
         **{f"wakeup_{k}_ms": v for k, v in _ms(wakeup_s[taken]).items()},
-        **{f"wakeup_start_after_stamp_{k}_ms": v for k, v in _ms(arrival_s).items()},
+        **{f"waited_for_wakeup_{k}_ms": v for k, v in _ms(waited_s).items()},
         "wakeups": int(taken.sum()),
         "messages_per_wakeup_mean": float(messages[taken].mean()) if taken.any() else None,
         "messages_per_wakeup_max": int(messages.max()) if messages.size else None,
