@@ -396,11 +396,6 @@ class ChunkedSamples:
                               orientation_xyzw))
 
     @property
-    def last_stamp_ns(self):
-        """Stamp of the last accepted sample, ns (None before the first)."""
-        return self._last_stamp_ns
-
-    @property
     def pending(self):
         return len(self._samples)
 
