@@ -150,7 +150,7 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from kinetosis_ros.nodes.signals import StopRequest, StopSignals
+    from kinetosis_ros.nodes.signals import StopRequest, StopSignals, is_stop_request
 
     flag = StopSignals.install()
     node = None
@@ -182,6 +182,9 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
     except (InputError, ParameterException) as exc:
         print(f"{node_class.__name__}: error: {exc}", file=sys.stderr)
         code = 2
+    except Exception as exc:
+        if not is_stop_request(exc):    # a signal during start-up, wrapped by the code it hit
+            raise
     finally:
         flag.starting = False
         try:

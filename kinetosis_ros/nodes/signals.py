@@ -17,7 +17,22 @@ class StopRequest(BaseException):
     """Raised by :class:`StopSignals` when SIGINT/SIGTERM arrive while a node is starting.
 
     A ``BaseException`` like ``KeyboardInterrupt``, so that start-up code does not swallow it.
+    Code it passes through may still wrap it: when the signal lands inside a C extension's
+    initialisation (rclpy's ``_rclpy_pybind11``), Python reports "ImportError: initialization
+    failed" with the stop request as its cause.  :func:`is_stop_request` sees through that.
     """
+
+
+def is_stop_request(exc):
+    """True when ``exc`` is a :class:`StopRequest`, or was raised because of one (its
+    ``__cause__`` / ``__context__`` chain holds one)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, StopRequest):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ if exc.__cause__ is not None else exc.__context__
+    return False
 
 
 class StopSignals:
@@ -87,7 +102,9 @@ def startup_guard(module_name):
     StopSignals.install()
     try:
         yield
-    except StopRequest:
+    except BaseException as exc:
+        if not is_stop_request(exc):
+            raise
         # Nothing is open yet (no DDS participant, no file): skip the interpreter's slow
         # finalisation of half-imported numpy/scipy, as run_node's processes do.
         for stream in (sys.stdout, sys.stderr):

@@ -1,0 +1,74 @@
+"""Start-up signals without DDS: a Ctrl-C that lands inside code which wraps it still ends the
+node process with exit 0 and no traceback (CI saw SIGINT inside rclpy's C-extension import,
+reported as "ImportError: initialization failed" caused by the stop request)."""
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from kinetosis_ros.nodes.signals import StopRequest, is_stop_request
+
+pytestmark = pytest.mark.faults
+
+
+def _wrapped(outer, inner, how):
+    try:
+        try:
+            raise inner
+        except BaseException as exc:
+            if how == "cause":
+                raise outer from exc
+            raise outer                      # implicit: __context__
+    except BaseException as exc:
+        return exc
+
+
+@pytest.mark.parametrize("how", ["cause", "context"])
+def test_a_stop_request_is_seen_through_the_exception_that_wraps_it(how):
+    exc = _wrapped(ImportError("initialization failed"), StopRequest("SIGINT"), how)
+    assert is_stop_request(exc)
+    twice = _wrapped(RuntimeError("outer"), exc, how)
+    assert is_stop_request(twice)
+
+
+def test_other_errors_are_not_stop_requests():
+    assert is_stop_request(StopRequest("SIGTERM"))
+    assert not is_stop_request(ImportError("no module"))
+    assert not is_stop_request(_wrapped(ImportError("x"), ValueError("y"), "cause"))
+    assert not is_stop_request(None)
+    loop = ValueError("a")
+    loop.__context__ = ImportError("b")
+    loop.__context__.__context__ = loop      # a cycle ends the walk
+    assert not is_stop_request(loop)
+
+
+def _run_guarded(body):
+    """``body`` under ``startup_guard('__main__')`` in a fresh interpreter."""
+    code = textwrap.dedent("""
+        import signal
+        from kinetosis_ros.nodes.signals import StopRequest, startup_guard
+        with startup_guard("__main__"):
+        """) + textwrap.indent(textwrap.dedent(body), "    ") + "\nprint('after the guard')\n"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+
+
+def test_sigint_inside_an_extension_that_wraps_it_exits_0_without_traceback():
+    # What pybind11 does when the module's initialisation raises: ImportError from the error.
+    proc = _run_guarded("""
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except BaseException as exc:
+            raise ImportError("initialization failed") from exc
+        """)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and "after the guard" not in proc.stdout
+
+
+def test_an_import_error_of_its_own_still_fails_loudly():
+    proc = _run_guarded("""
+        import kinetosis_ros_no_such_module
+        """)
+    assert proc.returncode == 1
+    assert "ModuleNotFoundError" in proc.stderr
