@@ -1,6 +1,7 @@
 """Start-up signals without DDS: a Ctrl-C that lands inside code which wraps it still ends the
 node process with exit 0 and no traceback (CI saw SIGINT inside rclpy's C-extension import,
 reported as "ImportError: initialization failed" caused by the stop request)."""
+import signal
 import subprocess
 import sys
 import textwrap
@@ -72,3 +73,38 @@ def test_an_import_error_of_its_own_still_fails_loudly():
         """)
     assert proc.returncode == 1
     assert "ModuleNotFoundError" in proc.stderr
+
+
+def test_a_stop_request_swallowed_by_a_ctypes_callback_is_raised_again():
+    # numba compiles through llvmlite's ctypes callbacks: a StopRequest raised inside one is
+    # reported as "Exception ignored" and start-up carries on (CI: a SIGINT 4 s into a fresh
+    # estimator's start hung).  The stop request comes again until start-up's caller has it.
+    proc = _run_guarded("""
+        import ctypes, time
+        calls = []
+        def callback():
+            calls.append(1)
+            if len(calls) == 1:
+                signal.raise_signal(signal.SIGINT)   # the handler runs here, in the callback
+        c_callback = ctypes.CFUNCTYPE(None)(callback)
+        t_end = time.monotonic() + 20.0
+        while time.monotonic() < t_end:              # "compiling": Python work and callbacks
+            c_callback()
+            sum(range(20000))
+        """)
+    assert proc.returncode == 0, proc.stderr
+    assert "after the guard" not in proc.stdout, "start-up ran to its end after the Ctrl-C"
+    assert "Exception ignored" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_a_second_ctrl_c_during_the_cleanup_after_a_stop_request_is_only_counted():
+    from kinetosis_ros.nodes.signals import StopSignals
+    flag = StopSignals.install()
+    try:
+        with pytest.raises(StopRequest):
+            signal.raise_signal(signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)          # while the first one unwinds: no raise
+        assert flag.stopped and flag.urgent and flag.count == 2
+    finally:
+        flag.restore()
+    assert not flag.starting

@@ -6,10 +6,12 @@ seconds, and a Ctrl-C among them must end the process cleanly too (issue 14).
 """
 from __future__ import annotations
 
+import _thread
 import contextlib
 import os
 import signal
 import sys
+import threading
 import time
 
 
@@ -44,11 +46,16 @@ class StopSignals:
     sets :attr:`stopped`; the node's loop sees it, drains while the context is still valid,
     and ``run_node`` shuts down afterwards.  While the process is still starting
     (:attr:`starting`: imports, numba compiling its kernels, building the node), the signal
-    raises :class:`StopRequest` so that start-up ends at once.  A second signal means "stop
+    raises :class:`StopRequest` so that start-up ends at once, again every :attr:`RETRY_S`
+    until start-up's caller caught it.  A second signal means "stop
     now": drains look at :attr:`urgent`.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    RETRY_S = 0.2
+    """While still starting after a stop request, raise it again this often: C code that calls
+    back into Python (numba compiling through llvmlite's ctypes callbacks) reports an exception
+    raised there as "ignored" and carries on, so one raise may never reach start-up's caller."""
     current = None
     """The process's instance (one per process: signal handlers are process-wide)."""
 
@@ -58,7 +65,11 @@ class StopSignals:
         self.count = 0
         self.starting = True
         self.stopped_at = None          # time.monotonic() of the first signal
+        self._raised = False            # the first real signal raised StopRequest
+        self._retry_pending = False     # the next handler call is our own retry, not a signal
         self._previous = {sig: signal.signal(sig, self._handler) for sig in self.SIGNALS}
+        self._previous_unraisablehook = sys.unraisablehook
+        sys.unraisablehook = self._unraisable
         StopSignals.current = self
 
     @classmethod
@@ -67,12 +78,34 @@ class StopSignals:
         return cls.current if cls.current is not None else cls()
 
     def _handler(self, signum, frame):
-        self.count += 1
+        retry, self._retry_pending = self._retry_pending, False
+        if not retry:
+            self.count += 1
         if not self.stopped:
             self.stopped, self.signum, self.stopped_at = True, signum, time.monotonic()
-        if self.starting:
-            self.starting = False        # raise once; the cleanup after it runs undisturbed
+        if not self.starting:
+            return
+        if retry or not self._raised:   # a second Ctrl-C must not break the cleanup after it
+            if not self._raised:
+                self._raised = True
+                threading.Thread(target=self._retry_while_starting, args=(signum,),
+                                 name="stop-request-retry", daemon=True).start()
             raise StopRequest(signal.Signals(signum).name)
+
+    def _retry_while_starting(self, signum):
+        """Until start-up's caller caught the request (it clears :attr:`starting`)."""
+        while True:
+            time.sleep(self.RETRY_S)
+            if not self.starting:
+                return
+            self._retry_pending = True
+            _thread.interrupt_main(signum)   # runs :meth:`_handler` in the main thread
+
+    def _unraisable(self, unraisable):
+        """Keep the "Exception ignored" report of a swallowed stop request off stderr."""
+        if is_stop_request(unraisable.exc_value):
+            return
+        self._previous_unraisablehook(unraisable)
 
     @property
     def urgent(self):
@@ -83,8 +116,11 @@ class StopSignals:
         return self.stopped
 
     def restore(self):
+        self.starting = False
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+        if sys.unraisablehook == self._unraisable:
+            sys.unraisablehook = self._previous_unraisablehook
         if StopSignals.current is self:
             StopSignals.current = None
 
