@@ -176,7 +176,12 @@ def test_soak_lockstep_graph_flat_memory_no_latency_growth_no_loss(tmp_path):
               f"callback p99 {p99_q[0]:.2f} -> {p99_q[1]:.2f} ms; lost per topic "
               f"{sum(lost.values())}; load {os.getloadavg()[0]:.1f}")
     flat = all(last <= 1.05 * second + 8.0 for second, last in memory.values())
-    steady = cpu_per_sim[1] <= 1.5 * cpu_per_sim[0] and p99_q[1] <= 2.0 * p99_q[0] + 0.5
+    # The callback p99 is wall time inside the callback: other jobs on the shared cores
+    # stretch it, so its bound grows with the load between the two quarters (CPU per simulated
+    # second, the work itself, has no such allowance).
+    load_growth = max(1.0, load[1] / max(load[0], 1e-9))
+    steady = (cpu_per_sim[1] <= 1.5 * cpu_per_sim[0]
+              and p99_q[1] <= 2.0 * load_growth * p99_q[0] + 0.5)
     record_case("soak", f"lock-step graph {SOAK_S:g} s simulated",
                  flat and steady and not any(lost.values()), sum(lost.values()), detail)
     print(detail)
