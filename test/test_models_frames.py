@@ -4,6 +4,7 @@ import pytest
 
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models import frames
+from kinetosis_ros.models.jit import numba_wanted
 from kinetosis_ros.models.frames import body_state_from_odometry_scalar, imu_from_body_states
 from kinetosis_ros.models.pipeline import fmss_from_body_states, fmss_from_imu
 from motion import sine_motion
@@ -156,7 +157,9 @@ def test_online_step_head_inputs_equal_frames_module():
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     s = rng.normal(size=(50, 3)) * 3 + [0, 0, 9.81]
     w = rng.normal(size=(50, 3))
-    ref = head_inputs_from_imu(s, w, q)
+    ref = head_inputs_from_imu(s[None], w[None], q[None]).take(slice(None))   # the numpy path
+    ref = type(ref)(*(getattr(ref, f)[0] for f in ("a_head", "omega_head", "gravity_head",
+                                                    "euler_body", "a_body")))
     step = OneSampleStep(SVCParams(), 0.01, ("nonlinear", "linear"))
     for k in range(50):
         u9, a_body, euler = step.head_inputs(s[k], w[k], q[k])
@@ -165,6 +168,45 @@ def test_online_step_head_inputs_equal_frames_module():
         np.testing.assert_allclose(u9[6:9], ref.gravity_head[k], atol=1e-12)
         np.testing.assert_allclose(a_body, ref.a_body[k], atol=1e-12)
         np.testing.assert_allclose(euler, ref.euler_body[k], atol=1e-9)
+
+
+@pytest.mark.skipif(not numba_wanted(), reason="numba not installed or KINETOSIS_NO_NUMBA set")
+def test_compiled_series_head_inputs_equal_the_numpy_path():
+    """A (T, 3) series goes through one compiled pass; the batched numpy path (a leading batch
+    axis) is the twin: equal to 1e-12 (angles 1e-9: asin near +-90 deg pitch), including
+    quaternions off unit norm within the 1e-3 tolerance, half turns and +-90 deg pitch."""
+    from kinetosis_ros.models import frames
+
+    rng = np.random.default_rng(11)
+    n = 4000
+    q = _random_unit_quaternions(rng, n) * rng.uniform(1 - 9e-4, 1 + 9e-4, (n, 1))
+    q[:4] = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, np.sqrt(0.5), 0, np.sqrt(0.5)]]
+    s = rng.normal(size=(n, 3)) * 5 + [0, 0, 9.81]
+    w = rng.normal(size=(n, 3))
+    got = frames.head_inputs_from_imu(s, w, q)
+    ref = frames.head_inputs_from_imu(s[None], w[None], q[None])
+    for name in ("a_head", "omega_head", "gravity_head", "a_body"):
+        np.testing.assert_allclose(getattr(got, name), getattr(ref, name)[0], rtol=0, atol=1e-12,
+                                   err_msg=name)
+    wrapped = np.angle(np.exp(1j * (got.euler_body - ref.euler_body[0])))  # psi at +-pi
+    np.testing.assert_allclose(wrapped, 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad", ["nan_force", "inf_rate", "zero_quaternion", "long_quaternion"])
+def test_compiled_series_head_inputs_name_bad_samples_as_the_numpy_path(bad):
+    from kinetosis_ros.models import frames
+
+    rng = np.random.default_rng(12)
+    q, s, w = _random_unit_quaternions(rng, 100), rng.normal(size=(100, 3)), rng.normal(size=(100, 3))
+    {"nan_force": lambda: s.__setitem__((37, 1), np.nan),
+     "inf_rate": lambda: w.__setitem__((99, 2), np.inf),
+     "zero_quaternion": lambda: q.__setitem__(50, 0.0),
+     "long_quaternion": lambda: q.__setitem__(0, q[0] * 1.01)}[bad]()
+    with pytest.raises(InputError) as series:
+        frames.head_inputs_from_imu(s, w, q)
+    with pytest.raises(InputError) as batched:
+        frames.head_inputs_from_imu(s[None], w[None], q[None])
+    assert str(series.value) == str(batched.value)
 
 
 def _random_unit_quaternions(rng, n):

@@ -31,7 +31,7 @@ import numpy as np
 
 from kinetosis_ros.contract import STANDARD_GRAVITY_MPS2
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.models.jit import njit
+from kinetosis_ros.models.jit import njit, numba_wanted
 
 E_FROM_FRD = np.diag([1.0, -1.0, -1.0])
 """Rotation body FRD -> head E / base_link FLU (its own inverse)."""
@@ -367,6 +367,10 @@ def head_inputs_from_imu(specific_force_flu, angular_velocity_flu, orientation_x
             f"IMU arrays disagree in shape: specific force {s.shape}, angular velocity "
             f"{omega.shape}, orientation {q.shape}"
         )
+    if s.ndim == 2 and numba_wanted():
+        compiled = _head_inputs_from_imu_compiled(s, omega, q, g)
+        if compiled is not None:
+            return compiled
     for name, value in (("specific force", s), ("angular velocity", omega), ("orientation", q)):
         if not np.all(np.isfinite(value)):
             raise InputError(f"IMU {name} has {int((~np.isfinite(value)).any(-1).sum())} non-finite sample(s)")
@@ -381,6 +385,46 @@ def head_inputs_from_imu(specific_force_flu, angular_velocity_flu, orientation_x
         euler_body=euler,
         a_body=body_from_head(a_head),
     )
+
+
+def _head_inputs_from_imu_compiled(s, omega, q, g):
+    """:func:`head_inputs_from_imu` for one (T, 3) series, one compiled pass over the samples
+    (:func:`head_inputs_from_imu_scalar` per sample: ~10x fewer passes over memory than the
+    numpy path, which scoring long bags feels).  None when a sample is non-finite or a
+    quaternion not of unit norm: the numpy path then names the problem."""
+    n = s.shape[0]
+    out = np.empty((5, n, 3))
+    if not _head_inputs_kernel(np.ascontiguousarray(s), np.ascontiguousarray(omega),
+                               np.ascontiguousarray(q), float(g), out):
+        return None
+    return HeadInputs(a_head=out[0], omega_head=out[1], gravity_head=out[2],
+                      euler_body=out[3], a_body=out[4])
+
+
+@njit(cache=True)
+def _head_inputs_kernel(s, omega, q, g, out):
+    """Fill ``out`` (5, T, 3) = a_head, omega_head, gravity_head, euler_body, a_body; False
+    (``out`` incomplete) at the first non-finite sample or non-unit quaternion (|q| - 1 > 1e-3,
+    the tolerance of :func:`rotation_matrix_from_quaternion`)."""
+    u9 = np.empty(9)
+    for t in range(s.shape[0]):
+        qx, qy, qz, qw = q[t, 0], q[t, 1], q[t, 2], q[t, 3]
+        norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        if not abs(norm - 1.0) <= 1e-3:          # also false for NaN
+            return False
+        for k in range(3):
+            if not (math.isfinite(s[t, k]) and math.isfinite(omega[t, k])):
+                return False
+        a_body, euler = head_inputs_from_imu_scalar(s[t, 0], s[t, 1], s[t, 2], omega[t, 0],
+                                                    omega[t, 1], omega[t, 2], qx, qy, qz, qw,
+                                                    g, u9)
+        for k in range(3):
+            out[0, t, k] = u9[k]
+            out[1, t, k] = u9[3 + k]
+            out[2, t, k] = u9[6 + k]
+            out[3, t, k] = euler[k]
+            out[4, t, k] = a_body[k]
+    return True
 
 
 def head_inputs_from_rates(specific_force_flu, angular_velocity_flu, dt, gravity_head_0=None,
