@@ -10,9 +10,12 @@ stream). Grid points outside the sampled interval are never produced (no extrapo
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from kinetosis_ros.models.frames import quaternion_make_continuous, quaternion_normalize
+from kinetosis_ros.models.jit import njit, numba_wanted
 
 
 class UniformResampler:
@@ -65,16 +68,59 @@ class UniformResampler:
         x = (t_ns - t_ns[0]) * 1e-9
         xg = (grid_t - t_ns[0]) * 1e-9
         out = np.empty((k.size, values.shape[1]))
+        q = self.quaternion_columns
+        if numba_wanted():
+            _interp_columns(x, np.ascontiguousarray(values), xg, out,
+                            *((q.start, q.stop) if q is not None else (0, 0)))
+            return self._advanced(k_last, k, grid_t, out)
         for j in range(values.shape[1]):  # a handful of columns, each vectorised over time
             out[:, j] = np.interp(xg, x, values[:, j])
-        if self.quaternion_columns is not None:
-            out[:, self.quaternion_columns] = quaternion_normalize(out[:, self.quaternion_columns])
+        if q is not None:
+            out[:, q] = quaternion_normalize(out[:, q])
+        return self._advanced(k_last, k, grid_t, out)
+
+    def _advanced(self, k_last, k, grid_t, out):
         self.next_k = int(k_last) + 1
         return k, grid_t, out
 
     @staticmethod
     def _empty(value_shape):
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0,) + tuple(value_shape))
+
+
+@njit(cache=True)
+def _interp_columns(x, values, xg, out, q_start, q_stop):
+    """``out[:, j] = np.interp(xg, x, values[:, j])`` for every column in one walk (``x``
+    strictly increasing, ``xg`` non-decreasing), then columns ``q_start:q_stop`` (a quaternion)
+    divided by their norm: the compiled twin of the numpy path of
+    :meth:`UniformResampler.push`, in numpy's own operation order (tested bit for bit)."""
+    n, width = values.shape
+    j = 0
+    for i in range(xg.shape[0]):
+        xi = xg[i]
+        while j < n - 1 and x[j + 1] <= xi:
+            j += 1
+        if j == n - 1 or x[j] == xi or xi < x[0]:
+            for c in range(width):            # on a sample (or past the last): its value
+                out[i, c] = values[j, c]
+            continue
+        for c in range(width):                # numpy's interp, its NaN fallbacks included
+            y0, y1 = values[j, c], values[j + 1, c]
+            slope = (y1 - y0) / (x[j + 1] - x[j])
+            r = slope * (xi - x[j]) + y0
+            if math.isnan(r):
+                r = slope * (xi - x[j + 1]) + y1
+                if math.isnan(r) and y0 == y1:
+                    r = y0
+            out[i, c] = r
+    if q_stop > q_start:
+        for i in range(xg.shape[0]):
+            sq = 0.0
+            for c in range(q_start, q_stop):
+                sq += out[i, c] * out[i, c]
+            norm = math.sqrt(sq)
+            for c in range(q_start, q_stop):
+                out[i, c] = out[i, c] / norm
 
 
 class GridAligner:
