@@ -24,6 +24,7 @@ from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import cdr
 from kinetosis_ros.io.cdr import distinct
 from kinetosis_ros.io import ros_messages as rm
+from kinetosis_ros.models.jit import numba_wanted
 from kinetosis_ros.models.validity import BAD_ORIENTATION, OK, WRONG_FRAME, classify
 
 ACCEL_TYPES = (contract.ACCEL_STAMPED, contract.ACCEL_WITH_COVARIANCE_STAMPED)
@@ -138,6 +139,10 @@ def decode(bag, stream: StreamSpec, batch) -> Decoded:
     through the generic deserialiser)."""
     log_ns = batch.log_ns
     if stream.msgtype == contract.IMU:
+        fused = _decode_imu_compiled(bag, stream, batch) \
+            if bag.is_cdr and len(batch) and numba_wanted() else None
+        if fused is not None:
+            return fused
         arrays = cdr.imu_cdr_batch_to_arrays(batch) if bag.is_cdr else None
         if arrays is None:
             msgs, log_ns = _deserialize_all(bag, batch.raws(), log_ns, contract.IMU)
@@ -148,14 +153,14 @@ def decode(bag, stream: StreamSpec, batch) -> Decoded:
         values = np.concatenate([arrays.orientation_xyzw, arrays.angular_velocity_flu,
                                  arrays.specific_force_flu], axis=1)
         status = classify(values[:, IMU_Q], values[:, IMU_W], values[:, IMU_S])
+        # REP-145 "no orientation" is handled by the --no-orientation policy, not here.
+        no_q = ~np.asarray(arrays.has_orientation, bool)
+        status[no_q & (status == BAD_ORIENTATION)] = OK
         if frames:
             # The stream's frame is its first message's; another one cannot be mixed in.
             expected = bag.stream_frames.setdefault(stream.topic, frames[which[0]])
             wrong = np.array([f != expected for f in frames], bool)[which]
             status[wrong & (status == OK)] = WRONG_FRAME
-        # REP-145 "no orientation" is handled by the --no-orientation policy, not here.
-        no_q = ~np.asarray(arrays.has_orientation, bool)
-        status[no_q & (status == BAD_ORIENTATION)] = OK
         return Decoded(arrays.stamp_ns, log_ns, values, status == OK, arrays.has_orientation,
                        status)
     msgs, log_ns = _deserialize_all(bag, batch.raws(), log_ns, stream.msgtype)
@@ -171,6 +176,32 @@ def decode(bag, stream: StreamSpec, batch) -> Decoded:
         values = np.column_stack([np.array([r[1] for r in rows]).reshape(-1, 3), world])
         status = classify(specific_force=values[:, :3])
     return Decoded(t, log_ns, values, status == OK, status=status)
+
+
+def _decode_imu_compiled(bag, stream, batch):
+    """:func:`decode` of a CDR Imu batch in one compiled pass (``io.imu_batch``), or None
+    (not the plain layout: the numpy and generic paths decide).  The frame test compares
+    bytes; a message whose bytes differ is compared as text, as the other paths do."""
+    from kinetosis_ros.io.imu_batch import imu_cdr_batch_classified
+
+    expected = bag.stream_frames.get(stream.topic)
+    if expected is None:
+        start, size = int(batch.starts[0]), int(batch.sizes[0])
+        expected = cdr.cdr_header_frame_id(batch.buffer[start:start + size].tobytes())
+        if expected is None:
+            return None
+    d = imu_cdr_batch_classified(batch, expected.encode("utf-8"))
+    if d is None:
+        return None
+    bag.stream_frames.setdefault(stream.topic, expected)
+    status = d.status
+    status[~d.has_orientation & (status == BAD_ORIENTATION)] = OK   # REP-145: see decode
+    other = np.flatnonzero(~d.frame_matches)
+    if other.size:
+        frames = [cdr.cdr_header_frame_id(raw) for raw in batch.select(other).raws()]
+        wrong = other[np.array([f != expected for f in frames], bool)]
+        status[wrong[status[wrong] == OK]] = WRONG_FRAME
+    return Decoded(d.stamp_ns, batch.log_ns, d.values, status == OK, d.has_orientation, status)
 
 
 def _deserialize_all(bag, raws, log_ns, msgtype):

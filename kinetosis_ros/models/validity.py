@@ -89,7 +89,9 @@ def classify(orientation_xyzw=None, angular_velocity=None, specific_force=None,
         unit = np.ones(n, bool)
         if orientation_xyzw is not None:
             q = np.asarray(orientation_xyzw, float)
-            unit = np.abs(np.einsum("ij,ij->i", q, q) - 1.0) <= limits.quaternion_norm_sq_tolerance
+            # |q|^2 summed left to right, as classify_sample and the compiled decoder do
+            norm_sq = q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1] + q[:, 2] * q[:, 2] + q[:, 3] * q[:, 3]
+            unit = np.abs(norm_sq - 1.0) <= limits.quaternion_norm_sq_tolerance
     status[~unit] = BAD_ORIENTATION
     status[~in_range] = OUT_OF_RANGE
     status[~finite] = NON_FINITE
