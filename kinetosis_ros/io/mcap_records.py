@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import mmap
 import os
+import queue
 import struct
+import threading
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -225,19 +227,21 @@ def _find_decompressor(compression):
     if compression == "":
         return lambda data, size: data
     if compression == "zstd":
+        # python-zstandard (a dependency of mcap) first: it releases the GIL while it works,
+        # so ChunkPrefetch decompresses on another core; the standard library's zstd
+        # (3.14, or its backport) holds the GIL.
+        try:
+            import zstandard
+        except ImportError:
+            zstandard = None
+        if zstandard is not None:
+            return lambda data, size: zstandard.ZstdDecompressor().decompress(
+                data, max_output_size=size)
         try:
             from compression import zstd  # Python 3.14
         except ImportError:
-            try:
-                from backports import zstd
-            except ImportError:
-                zstd = None
-        if zstd is not None:
-            return lambda data, size: zstd.decompress(data)
-        import zstandard
-
-        return lambda data, size: zstandard.ZstdDecompressor().decompress(
-            data, max_output_size=size)
+            from backports import zstd
+        return lambda data, size: zstd.decompress(data)
     if compression == "lz4":
         from lz4.frame import decompress
 
@@ -321,15 +325,19 @@ class Scan:
                 mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         except (OSError, ValueError) as exc:
             raise InputError(f"{self.path}: cannot read: {exc}") from None
+        view = memoryview(mapped)
+        prefetch = ChunkPrefetch(view, len(MAGIC), len(view))
         try:
-            yield from self._scan(memoryview(mapped), topics, _PageRelease(mapped))
+            yield from self._scan(view, topics, _PageRelease(mapped), prefetch)
         finally:
+            prefetch.close()
+            del view
             try:
                 mapped.close()
             except BufferError:  # a caller still holds a view: the GC closes it later
                 pass
 
-    def _scan(self, view, topics, release=None):
+    def _scan(self, view, topics, release=None, prefetch=None):
         report = self.report
         pos = len(MAGIC)
         report.good_bytes = pos
@@ -343,7 +351,10 @@ class Scan:
                 else:
                     yield from loose.flush()
                     if op == OP_CHUNK:
-                        yield from self._chunk(_chunk_records(content, pos), topics, pos)
+                        inner = prefetch.take(pos) if prefetch is not None else None
+                        if inner is None:
+                            inner = _chunk_records(content, pos)
+                        yield from self._chunk(inner, topics, pos)
                     elif op in (OP_DATA_END, OP_FOOTER):
                         report.good_bytes = next_pos
                         report.complete = True
@@ -449,6 +460,80 @@ def _definition(op, content, offset, schemas, channels):
     if sid and sid not in schemas:
         raise Damage(f"channel {topic!r} near byte {offset} names unknown schema {sid}")
     channels[cid] = Channel(cid, sid, topic, encoding, meta)
+
+
+class ChunkPrefetch:
+    """Decompresses and CRC-checks the chunks ahead of the scan, in a worker thread.
+
+    zstd, lz4 and zlib's CRC release the GIL: on a second core the next chunks are ready when
+    the scan reaches them, and the scan's own work (record walk, decoding, the models)
+    overlaps with them.  The worker walks the same top-level records as the scan, at most
+    ``depth`` chunks ahead (memory stays bounded); what it hands over for a chunk is exactly
+    what :func:`_chunk_records` gives there, its :class:`Damage` included.  :meth:`take`
+    returns None whenever the worker has nothing for that chunk (it stopped at damage of the
+    record layout, or fell behind after an error): the scan then decompresses it itself.
+    """
+
+    def __init__(self, view, start, end, depth=3):
+        self._queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._done = False
+        self._thread = threading.Thread(target=self._work, args=(view, start, end),
+                                        name="mcap-chunk-prefetch", daemon=True)
+        self._thread.start()
+
+    def _work(self, view, pos, end):
+        try:
+            while pos < end and not self._stop.is_set():
+                op, content, next_pos = _next_record(view, pos, end)
+                if op == OP_CHUNK:
+                    try:
+                        item = (pos, _chunk_records(content, pos), None)
+                    except Damage as exc:
+                        item = (pos, None, exc)
+                    del content
+                    if not self._put(item) or item[2] is not None:
+                        return
+                elif op in (OP_DATA_END, OP_FOOTER):
+                    return
+                pos = next_pos
+        except Damage:
+            return      # the scan meets the same damage on its own walk
+        finally:
+            self._put(None)
+
+    def _put(self, item):
+        while not self._stop.is_set():
+            try:
+                self._queue.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def take(self, pos):
+        """The decompressed chunk at byte ``pos`` (raises its Damage), or None."""
+        if self._done:
+            return None
+        item = self._queue.get()
+        if item is None or item[0] != pos:
+            self._done = True           # ended, or out of step: the scan goes on alone
+            return None
+        if item[2] is not None:
+            self._done = True
+            raise item[2]
+        return item[1]
+
+    def close(self):
+        """Stop the worker and wait for it (it holds views of the mapped file)."""
+        self._stop.set()
+        while self._thread.is_alive():
+            try:
+                self._queue.get(timeout=0.05)
+            except queue.Empty:
+                pass
+        self._thread.join()
+        self._queue = None
 
 
 def _next_record(view, pos, end):
