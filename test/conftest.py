@@ -56,3 +56,17 @@ import pytest  # noqa: E402
 @pytest.fixture
 def fault_tally():
     return FaultTally()
+
+
+@pytest.fixture(scope="session")
+def quick_report(tmp_path_factory):
+    """``kinetosis report OUT --quick`` once per session (~1 min): the CLI test checks its
+    files and numbers, the browser test renders its page; neither changes it."""
+    import subprocess
+    import sys
+
+    out = tmp_path_factory.mktemp("quick_report") / "report"
+    proc = subprocess.run([sys.executable, "-m", "kinetosis_ros.cli.main", "report", str(out),
+                           "--quick"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out

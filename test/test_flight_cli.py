@@ -110,9 +110,8 @@ def test_bad_arguments_exit_2_with_the_reason(args, message):
     assert proc.stdout == ""
 
 
-def test_report_writes_every_figure_and_the_table(tmp_path):
-    out = tmp_path / "report"
-    run("report", str(out), "--quick")
+def test_report_writes_every_figure_and_the_table(quick_report):
+    out = quick_report
     names = {p.name for p in out.iterdir()}
     for fig in ("fig03_pitch_rate_sweep.png", "fig04_10_conflict_bode.png", "fig06_fmss_vs_pitch_drb.png",
                 "fig07_dfmss_pitch.png", "fig08_sensitivity_pitch.png", "fig09_fmss_time.png",

@@ -222,9 +222,8 @@ def test_fleet_html_sortable_table_links_to_every_flight(browser, bags, tmp_path
     assert "cannot read" in browser.evaluate(f"document.getElementById('flight-{bad}').textContent")
 
 
-def test_report_html_embeds_every_figure_and_renders(browser, tmp_path):
-    out = tmp_path / "report"
-    assert main(["report", str(out), "--quick"]) == 0
+def test_report_html_embeds_every_figure_and_renders(browser, quick_report):
+    out = quick_report
     page = out / "report.html"
     figures = json.loads((out / "report.json").read_text())["figures"]
     text = page.read_text(encoding="utf-8")
