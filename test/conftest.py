@@ -53,6 +53,35 @@ def pytest_terminal_summary(terminalreporter):
 import pytest  # noqa: E402
 
 
+# ---------------------------------------------------------------------------------------------
+# Two phases (scripts/test.sh): the pure computations below run on every core (pytest-xdist),
+# then everything else runs alone -- DDS graphs and nodes, the browser, the faults suite (its
+# tally lives in this process), and every test that times something.  A file not listed here
+# is serial: a new test never runs beside a DDS graph by accident.
+# ---------------------------------------------------------------------------------------------
+PARALLEL_FILES = {
+    "test_architecture.py", "test_cli_output.py", "test_flight_acah.py",
+    "test_flight_cabin_study.py", "test_flight_cli.py", "test_flight_comparison.py",
+    "test_flight_decoupling.py", "test_flight_plant.py", "test_flight_sampled.py",
+    "test_flight_study.py", "test_flight_sweep.py", "test_flight_synthesis.py",
+    "test_flight_turbulence.py", "test_io_foxglove_layout.py", "test_io_imu_batch.py",
+    "test_io_importers.py", "test_io_mcap_batch.py", "test_io_mcap_prefetch.py",
+    "test_io_resample.py", "test_models_bos_bles.py", "test_models_cabin.py",
+    "test_models_cli.py", "test_models_filters.py", "test_models_frames.py",
+    "test_models_in1.py", "test_models_intervals.py", "test_models_iso2631.py",
+    "test_models_linear.py", "test_models_live_estimator.py", "test_models_nonlinear.py",
+    "test_models_online.py", "test_models_streaming.py", "test_score_cabin.py",
+    "test_simulate_cli.py",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if (item.path.name not in PARALLEL_FILES or item.get_closest_marker("faults")
+                or item.get_closest_marker("serial")):
+            item.add_marker(pytest.mark.serial)
+
+
 @pytest.fixture
 def fault_tally():
     return FaultTally()

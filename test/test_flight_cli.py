@@ -110,6 +110,7 @@ def test_bad_arguments_exit_2_with_the_reason(args, message):
     assert proc.stdout == ""
 
 
+@pytest.mark.serial   # shares the session's quick report with the browser test (serial)
 def test_report_writes_every_figure_and_the_table(quick_report):
     out = quick_report
     names = {p.name for p in out.iterdir()}
