@@ -245,9 +245,7 @@ def zstd_bag(duration_s, rate_hz=RATE_HZ):
     """The cached bag of :func:`synthetic_bag` rewritten with zstd-compressed 1 MiB chunks, as
     ``ros2 bag record --storage-preset-profile zstd_fast`` records them (the ``mcap`` writer;
     schemas, channels with their QoS metadata and the rosbag2 metadata record carried over)."""
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap.writer import CompressionType, Writer
+    from kinetosis_ros.io.synthetic import rewrite_mcap
 
     source = synthetic_bag(duration_s, rate_hz)
     path = source.with_name(source.name + "_zstd")
@@ -259,21 +257,7 @@ def zstd_bag(duration_s, rate_hz=RATE_HZ):
     (src_file,) = sorted(source.glob("*.mcap"))
     log(f"score: rewriting {src_file.name} with zstd chunks (cached in {path})")
     out_file = tmp / src_file.name.replace(source.name, path.name)  # as metadata.yaml names it
-    with open(src_file, "rb") as fin, open(out_file, "wb") as fout:
-        writer = Writer(fout, compression=CompressionType.ZSTD)
-        writer.start(profile="ros2", library="kinetosis bench")
-        for record in StreamReader(fin, skip_magic=False).records:
-            if isinstance(record, Schema):
-                writer.register_schema(record.name, record.encoding, record.data)
-            elif isinstance(record, Channel):
-                writer.register_channel(record.topic, record.message_encoding, record.schema_id,
-                                        record.metadata)
-            elif isinstance(record, Message):
-                writer.add_message(record.channel_id, record.log_time, record.data,
-                                   record.publish_time, record.sequence)
-            elif isinstance(record, Metadata):
-                writer.add_metadata(record.name, record.metadata)
-        writer.finish()
+    rewrite_mcap(src_file, out_file, "zstd", library="kinetosis bench")
     meta = (source / "metadata.yaml").read_text().replace(source.name, path.name)
     (tmp / "metadata.yaml").write_text(meta)
     tmp.rename(path)

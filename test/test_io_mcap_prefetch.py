@@ -8,33 +8,17 @@ import numpy as np
 import pytest
 
 from kinetosis_ros.io.mcap_records import Scan
-from kinetosis_ros.io.synthetic import write_imu_bag
+from kinetosis_ros.io.synthetic import rewrite_mcap, write_imu_bag
 
 
 @pytest.fixture(scope="module")
 def zstd_mcap(tmp_path_factory):
     """A 60 s, 100 Hz Imu bag rewritten with zstd chunks of 64 KiB (~40 chunks)."""
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap.writer import CompressionType, Writer
-
     root = tmp_path_factory.mktemp("prefetch")
     write_imu_bag(root / "plain", 60.0, 100.0)
     (src,) = sorted((root / "plain").glob("*.mcap"))
     out = root / "zstd.mcap"
-    with open(src, "rb") as fin, open(out, "wb") as fout:
-        writer = Writer(fout, compression=CompressionType.ZSTD, chunk_size=64 * 1024)
-        writer.start(profile="ros2", library="test")
-        for record in StreamReader(fin, skip_magic=False).records:
-            if isinstance(record, Schema):
-                writer.register_schema(record.name, record.encoding, record.data)
-            elif isinstance(record, Channel):
-                writer.register_channel(record.topic, record.message_encoding, record.schema_id,
-                                        record.metadata)
-            elif isinstance(record, Message):
-                writer.add_message(record.channel_id, record.log_time, record.data,
-                                   record.publish_time, record.sequence)
-        writer.finish()
+    rewrite_mcap(src, out, "zstd", chunk_size=64 * 1024)
     return out
 
 

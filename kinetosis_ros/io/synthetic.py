@@ -111,3 +111,32 @@ def _write_ros1(path, stamps_ns, motion, topic, frame_id, transform):
             msg = rm.build_imu(types, stamp, frame_id, q[i] if has_q[i] else None, w[i], s[i])
             writer.write(conn, stamp, store.serialize_ros1(msg, contract.IMU))
     return int(stamps_ns.size)
+
+
+def rewrite_mcap(src_file, out_file, compression="zstd", chunk_size=1024 * 1024,
+                 library="kinetosis_ros"):
+    """Copy an MCAP file with other chunking: schemas, channels (their QoS metadata), messages
+    and metadata records carried over, chunks compressed with ``compression`` ("zstd", "lz4"
+    or "" ) of ``chunk_size`` bytes -- e.g. as ``ros2 bag record --storage-preset-profile
+    zstd_fast`` writes them (the ``mcap`` writer)."""
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType, Writer
+
+    kind = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+            "": CompressionType.NONE}[compression]
+    with open(src_file, "rb") as fin, open(out_file, "wb") as fout:
+        writer = Writer(fout, compression=kind, chunk_size=chunk_size)
+        writer.start(profile="ros2", library=library)
+        for record in StreamReader(fin, skip_magic=False).records:
+            if isinstance(record, Schema):
+                writer.register_schema(record.name, record.encoding, record.data)
+            elif isinstance(record, Channel):
+                writer.register_channel(record.topic, record.message_encoding, record.schema_id,
+                                        record.metadata)
+            elif isinstance(record, Message):
+                writer.add_message(record.channel_id, record.log_time, record.data,
+                                   record.publish_time, record.sequence)
+            elif isinstance(record, Metadata):
+                writer.add_metadata(record.name, record.metadata)
+        writer.finish()
