@@ -244,3 +244,34 @@ def test_score_reports_progress_over_the_bags_messages():
     total = calls[0][1]
     assert len(calls) > 3 and total > 1000
     assert sum(n for n, _ in calls) == total and all(t == total for _, t in calls)
+
+
+@pytest.mark.parametrize("how", ["cause", "context"])
+def test_an_interrupt_that_surfaces_as_another_error_exits_130_and_says_both(
+        how, monkeypatch, capsys):
+    """Ctrl-C inside C code (rclpy, numba) can come back as that code's own error, and a
+    cleanup that fails while the interrupt unwinds replaces it: still an interrupted run (130,
+    as a plain Ctrl-C), not an "internal error" (3), and the second error is said."""
+    from kinetosis_ros.cli import score
+
+    def interrupted(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            if how == "cause":
+                raise RuntimeError("wait set failed") from exc
+            raise ProcessLookupError("no such process group")
+
+    monkeypatch.setattr(score, "run", interrupted)
+    assert main(["score", "bags/graph_new_seed1_lockstep_60s"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted" in err and "internal error" not in err
+    assert ("wait set failed" if how == "cause" else "no such process group") in err
+
+
+def test_a_plain_bug_is_still_an_internal_error(monkeypatch, capsys):
+    from kinetosis_ros.cli import score
+
+    monkeypatch.setattr(score, "run", lambda args: 1 / 0)
+    assert main(["score", "bags/graph_new_seed1_lockstep_60s"]) == 3
+    assert "internal error: ZeroDivisionError" in capsys.readouterr().err

@@ -180,7 +180,8 @@ def test_ctrl_c_stops_every_node_and_keeps_the_bag(tmp_path):
                     time.monotonic() < deadline:
                 time.sleep(0.2)                # wait until data is flowing into the bag
             proc.send_signal(signal.SIGINT)
-            assert proc.wait(timeout=120) == 130
+            code = proc.wait(timeout=120)
+            assert code == 130, f"exit {code}: {proc.stderr.read()[-3000:]}"
         finally:
             if proc.poll() is None:
                 proc.kill()

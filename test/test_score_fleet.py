@@ -73,18 +73,19 @@ import resource, sys
 from kinetosis_ros.io.scoring import score_bag
 from kinetosis_ros.processes import roomy_malloc
 score_bag(sys.argv[1])  # warm: imports, kernels
+def minflt():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 def faults(roomy):
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    before = minflt()
     if roomy:
         with roomy_malloc():
             summary = score_bag(sys.argv[1]).summary
     else:
         summary = score_bag(sys.argv[1]).summary
-    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before, summary["fmss_final"]
+    return minflt() - before, summary["fmss_final"]
 plain, fmss_plain = faults(False)
 roomy, fmss_roomy = faults(True)
-again, _ = faults(False)
-print(plain, roomy, again, fmss_plain == fmss_roomy)
+print(plain, roomy, fmss_plain == fmss_roomy)
 """
 
 
@@ -105,7 +106,42 @@ def test_fleet_task_keeps_malloc_roomy_on_a_trimming_worker(tmp_path):
                          text=True, timeout=300,
                          env=dict(os.environ, MALLOC_TRIM_THRESHOLD_="65536"))
     assert run.returncode == 0, run.stderr
-    plain, roomy, again, same = run.stdout.split()
+    plain, roomy, same = run.stdout.split()
     assert same == "True"
-    assert int(roomy) * 3 < int(plain), run.stdout
-    assert int(again) * 3 > int(plain), run.stdout   # the worker's own setting is back
+    # Since decoding, resampling and the head-frame inputs are compiled passes, a batch makes
+    # far fewer temporary arrays: the trimming worker's extra faults fell from >3x to ~3x.
+    assert int(roomy) * 2 < int(plain), run.stdout
+
+
+def test_roomy_malloc_puts_the_workers_thresholds_back(monkeypatch):
+    """Raised for the body, the worker's own values afterwards (an exception in the body
+    too), freed memory returned.  (Page faults after a roomy task cannot show it: malloc
+    serves big arrays from the heap the task grew before it maps fresh ones.)"""
+    from kinetosis_ros import processes
+
+    calls = []
+
+    class FakeLibc:
+        def mallopt(self, param, value):
+            calls.append((param, value))
+            return 1
+
+        def malloc_trim(self, pad):
+            calls.append(("trim", pad))
+            return 1
+
+    monkeypatch.setattr(processes, "_glibc", lambda: FakeLibc())
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
+    with pytest.raises(RuntimeError):
+        with processes.roomy_malloc():
+            assert calls[-2:] == [(processes._M_MMAP_THRESHOLD, processes._ROOMY_MMAP_THRESHOLD),
+                                  (processes._M_TRIM_THRESHOLD,
+                                   2 * processes._ROOMY_MMAP_THRESHOLD)]
+            raise RuntimeError("a bag's bug")
+    assert calls[-3:] == [(processes._M_MMAP_THRESHOLD, processes._GLIBC_MMAP_THRESHOLD_DEFAULT),
+                          (processes._M_TRIM_THRESHOLD, 65536), ("trim", 0)]
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_")
+    calls.clear()
+    with processes.roomy_malloc():
+        pass
+    assert calls == []                          # no such variable: nothing changes

@@ -12,7 +12,7 @@ import sys
 
 import kinetosis_ros
 from kinetosis_ros import cli as cli_package
-from kinetosis_ros.errors import InputError
+from kinetosis_ros.errors import InputError, raised_because_of
 
 
 INTERNAL_ERROR = 3
@@ -80,9 +80,6 @@ def main(argv=None):
         code = int(args.func(args) or 0)
         report_written(args.command)
         return code
-    except InputError as exc:
-        print(f"kinetosis {args.command}: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print(f"kinetosis {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -90,18 +87,33 @@ def main(argv=None):
         # The reader (e.g. `| head`) went away: not an error of ours.
         sys.stderr.close()
         return 0
-    except OSError as exc:
+    except Exception as exc:  # noqa: BLE001 - every error gets its exit code and one line
+        return _failure(args.command, exc)
+
+
+def _failure(command, exc):
+    """Exit code and message of a command that raised ``exc``."""
+    if raised_because_of(exc, KeyboardInterrupt) is not None:
+        # Interrupted, and the cleanup on the way out failed too (or C code reported the
+        # interrupt as its own error): still an interrupted run, with what failed said.
+        print(f"kinetosis {command}: interrupted (and then {type(exc).__name__}: {exc})",
+              file=sys.stderr)
+        return 130
+    if isinstance(exc, InputError):
+        print(f"kinetosis {command}: error: {exc}", file=sys.stderr)
+        return 2
+    if isinstance(exc, OSError):
         # The OS refused a file operation the subcommand did not anticipate (disk full, ...).
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
-        print(f"kinetosis {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        print(f"kinetosis {command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
-    except Exception as exc:  # noqa: BLE001 - last resort: known classes are handled at source
-        if os.environ.get("KINETOSIS_TRACEBACK"):
-            raise
-        print(f"kinetosis {args.command}: internal error: {type(exc).__name__}: {exc} "
-              "(a bug: please report it with the command line; KINETOSIS_TRACEBACK=1 shows "
-              "the traceback)", file=sys.stderr)
-        return INTERNAL_ERROR
+    # Last resort: a bug.  Known classes are handled at their source.
+    if os.environ.get("KINETOSIS_TRACEBACK"):
+        raise exc
+    print(f"kinetosis {command}: internal error: {type(exc).__name__}: {exc} "
+          "(a bug: please report it with the command line; KINETOSIS_TRACEBACK=1 shows "
+          "the traceback)", file=sys.stderr)
+    return INTERNAL_ERROR
 
 
 if __name__ == "__main__":

@@ -14,6 +14,8 @@ import sys
 import threading
 import time
 
+from kinetosis_ros.errors import raised_because_of   # no imports of its own
+
 
 class StopRequest(BaseException):
     """Raised by :class:`StopSignals` when SIGINT/SIGTERM arrive while a node is starting.
@@ -28,13 +30,7 @@ class StopRequest(BaseException):
 def is_stop_request(exc):
     """True when ``exc`` is a :class:`StopRequest`, or was raised because of one (its
     ``__cause__`` / ``__context__`` chain holds one)."""
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        if isinstance(exc, StopRequest):
-            return True
-        seen.add(id(exc))
-        exc = exc.__cause__ if exc.__cause__ is not None else exc.__context__
-    return False
+    return raised_because_of(exc, StopRequest) is not None
 
 
 class StopSignals:
