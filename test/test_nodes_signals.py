@@ -88,9 +88,11 @@ def test_a_stop_request_swallowed_by_a_ctypes_callback_is_raised_again():
                 signal.raise_signal(signal.SIGINT)   # the handler runs here, in the callback
         c_callback = ctypes.CFUNCTYPE(None)(callback)
         t_end = time.monotonic() + 20.0
-        while time.monotonic() < t_end:              # "compiling": Python work and callbacks
+        while time.monotonic() < t_end:   # "compiling": mostly Python, now and then a callback
             c_callback()
-            sum(range(20000))
+            x = 0
+            for i in range(50000):
+                x += i
         """)
     assert proc.returncode == 0, proc.stderr
     assert "after the guard" not in proc.stdout, "start-up ran to its end after the Ctrl-C"
