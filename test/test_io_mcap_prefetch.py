@@ -73,3 +73,15 @@ def test_the_prefetcher_stops_with_the_scan(zstd_mcap):
     batches.close()             # the consumer stops early (an error, a --max-duration)
     assert not workers()
     assert np.all(np.diff(first.log_ns) > 0)
+
+
+def test_a_chunk_of_several_zstd_frames_decompresses_whole():
+    """python-zstandard (used for its GIL release) reads only a chunk's first zstd frame; a
+    writer may emit several: the chunk must still come out whole, not as "damage"."""
+    from backports import zstd
+
+    from kinetosis_ros.io.mcap_records import _find_decompressor
+
+    first, second = b"a" * 1000, bytes(range(256)) * 2
+    data = zstd.compress(first) + zstd.compress(second)
+    assert _find_decompressor("zstd")(data, len(first) + len(second)) == first + second

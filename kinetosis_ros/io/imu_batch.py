@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from kinetosis_ros.io.cdr import _IMU_DOUBLES_BYTES
 from kinetosis_ros.models.jit import njit
 from kinetosis_ros.models.validity import (BAD_ORIENTATION, NON_FINITE, OK, OUT_OF_RANGE,
                                            SENSOR_RANGE)
@@ -61,7 +62,7 @@ def _imu_batch_kernel(buffer, starts, sizes, frame, rate_max, force_max, q_tol,
             return False
         str_len = buffer[a + 12:a + 16].view(np.uint32)[0]
         first = 4 + ((12 + str_len + 7) // 8) * 8
-        if first + 296 != size:
+        if first + _IMU_DOUBLES_BYTES != size:   # the 37 doubles after the header
             return False
         stamp_ns[i] = (np.int64(buffer[a + 4:a + 8].view(np.int32)[0]) * 1_000_000_000
                        + np.int64(buffer[a + 8:a + 12].view(np.uint32)[0]))

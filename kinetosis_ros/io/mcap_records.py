@@ -227,26 +227,40 @@ def _find_decompressor(compression):
     if compression == "":
         return lambda data, size: data
     if compression == "zstd":
-        # python-zstandard (a dependency of mcap) first: it releases the GIL while it works,
-        # so ChunkPrefetch decompresses on another core; the standard library's zstd
-        # (3.14, or its backport) holds the GIL.
-        try:
-            import zstandard
-        except ImportError:
-            zstandard = None
-        if zstandard is not None:
-            return lambda data, size: zstandard.ZstdDecompressor().decompress(
-                data, max_output_size=size)
-        try:
-            from compression import zstd  # Python 3.14
-        except ImportError:
-            from backports import zstd
-        return lambda data, size: zstd.decompress(data)
+        return _zstd_decompressor()
     if compression == "lz4":
         from lz4.frame import decompress
 
         return lambda data, size: decompress(data)
     raise Damage(f"unsupported chunk compression {compression!r}")
+
+
+def _zstd_decompressor():
+    """python-zstandard (a dependency of mcap) first: it releases the GIL while it works, so
+    :class:`ChunkPrefetch` decompresses on another core; the standard library's zstd (3.14,
+    or its backport, a dependency of rosbags) holds the GIL.  python-zstandard reads only the
+    first frame: a chunk written as several frames comes out short and goes to the standard
+    library's, which reads them all."""
+    try:
+        import zstandard
+    except ImportError:
+        zstandard = None
+    try:
+        from compression import zstd  # Python 3.14
+    except ImportError:
+        try:
+            from backports import zstd
+        except ImportError:
+            zstd = None
+    if zstandard is None:
+        return lambda data, size: zstd.decompress(data)
+
+    def decompress(data, size):
+        out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        if len(out) < size and zstd is not None:
+            return zstd.decompress(data)
+        return out
+    return decompress
 
 
 def _chunk_records(content, offset):
@@ -486,6 +500,8 @@ class ChunkPrefetch:
         try:
             while pos < end and not self._stop.is_set():
                 op, content, next_pos = _next_record(view, pos, end)
+                if op == OP_MESSAGE:
+                    return      # an unchunked file: nothing to decompress, no second walk
                 if op == OP_CHUNK:
                     try:
                         item = (pos, _chunk_records(content, pos), None)
