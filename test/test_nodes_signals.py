@@ -7,6 +7,7 @@ import sys
 import textwrap
 
 import pytest
+from ros_fixtures import ros_domain, ros_env  # noqa: F401
 
 from kinetosis_ros.nodes.signals import StopRequest, is_stop_request
 
@@ -110,3 +111,68 @@ def test_a_second_ctrl_c_during_the_cleanup_after_a_stop_request_is_only_counted
     finally:
         flag.restore()
     assert not flag.starting
+
+
+_SWALLOWED_THEN_BROKEN = """
+    import ctypes
+    def callback():
+        signal.raise_signal(signal.SIGINT)   # the handler's StopRequest dies in the callback
+    ctypes.CFUNCTYPE(None)(callback)()
+    # What numba did next in CI: the interrupted compilation left a library half-built, and
+    # saving the outer function to the cache failed with an error of its own.
+    raise RuntimeError("no compiled object yet for <Library '_kernel_constants'>")
+    """
+
+
+def test_an_error_after_a_swallowed_stop_request_ends_start_up_with_exit_0():
+    proc = _run_guarded(_SWALLOWED_THEN_BROKEN)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
+    assert "after the guard" not in proc.stdout
+    # Honest about what happened: the signal, and the error the interruption led to.
+    note = [line for line in proc.stderr.splitlines() if "stopped during start-up" in line]
+    assert len(note) == 1 and "SIGINT" in note[0] and "RuntimeError" in note[0], proc.stderr
+
+
+def test_the_same_error_without_a_stop_request_still_fails_loudly():
+    proc = _run_guarded("""
+        raise RuntimeError("no compiled object yet for <Library '_kernel_constants'>")
+        """)
+    assert proc.returncode == 1
+    assert "Traceback" in proc.stderr and "RuntimeError" in proc.stderr
+    assert "stopped during start-up" not in proc.stderr
+
+
+def _run_node_in_subprocess(env, node_body):
+    """``run_node`` with a node class whose construction runs ``node_body``."""
+    code = textwrap.dedent("""
+        import signal, sys
+        from kinetosis_ros.nodes.lifecycle import run_node
+        class StartingNode:
+            def __init__(self):
+        """) + textwrap.indent(textwrap.dedent(node_body), "        ") + textwrap.dedent("""
+        code = run_node(StartingNode, ["x"])
+        print("run_node returned", code)
+        sys.exit(code)
+        """)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60, env=env)
+
+
+@pytest.mark.serial
+def test_run_node_ends_start_up_with_exit_0_on_an_error_after_a_swallowed_stop_request(ros_env):
+    # The CI failure (SIGINT 4 s into a fresh estimator's start): the request was swallowed in
+    # numba's compiler, whose next step failed; the node printed that traceback and exited 1.
+    proc = _run_node_in_subprocess(ros_env, _SWALLOWED_THEN_BROKEN)
+    assert proc.returncode == 0, proc.stderr
+    assert "run_node returned 0" in proc.stdout
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert "StartingNode: stopped during start-up (SIGINT)" in proc.stderr, proc.stderr
+    assert "RuntimeError" in proc.stderr
+
+    alone = _run_node_in_subprocess(ros_env, """
+        raise RuntimeError("a bug of the node's own")
+        """)
+    assert alone.returncode == 1
+    assert "Traceback" in alone.stderr and "a bug of the node's own" in alone.stderr
+    assert "stopped during start-up" not in alone.stderr

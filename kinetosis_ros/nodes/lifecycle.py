@@ -150,7 +150,7 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from kinetosis_ros.nodes.signals import StopRequest, StopSignals, is_stop_request
+    from kinetosis_ros.nodes.signals import StopRequest, StopSignals
 
     flag = StopSignals.install()
     node = None
@@ -183,8 +183,9 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
         print(f"{node_class.__name__}: error: {exc}", file=sys.stderr)
         code = 2
     except Exception as exc:
-        if not is_stop_request(exc):    # a signal during start-up, wrapped by the code it hit
+        if not flag.ends_start_up(exc):  # a signal during start-up, wrapped or swallowed
             raise
+        flag.note_interrupted_start_up(exc, node_class.__name__)
     finally:
         flag.starting = False
         try:

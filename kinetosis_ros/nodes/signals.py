@@ -103,6 +103,22 @@ class StopSignals:
             return
         self._previous_unraisablehook(unraisable)
 
+    def ends_start_up(self, exc):
+        """True when ``exc``, escaping start-up, is the stop request's doing: it is one, it was
+        raised because of one, or it came while starting after a stop request.  The last case
+        is a request swallowed inside C code that calls back into Python (numba's compiler, via
+        llvmlite's ctypes callbacks): the interrupted code is left half-done, and the error it
+        raises next ("no compiled object yet for <Library ...>") has no link to the request."""
+        return is_stop_request(exc) or (self.stopped and self.starting)
+
+    def note_interrupted_start_up(self, exc, who):
+        """One line on stderr for an error that a stop request explains but is not one."""
+        if is_stop_request(exc):
+            return
+        signame = signal.Signals(self.signum).name if self.signum else "a stop request"
+        print(f"{who}: stopped during start-up ({signame}); the interrupted start-up then "
+              f"failed with {type(exc).__name__}: {exc}", file=sys.stderr)
+
     @property
     def urgent(self):
         return self.count >= 2
@@ -131,14 +147,22 @@ def startup_guard(module_name):
     if module_name != "__main__":
         yield
         return
-    StopSignals.install()
+    flag = StopSignals.install()
     try:
         yield
     except BaseException as exc:
-        if not is_stop_request(exc):
+        if not flag.ends_start_up(exc):
             raise
+        flag.note_interrupted_start_up(exc, module_name_of_process())
         # Nothing is open yet (no DDS participant, no file): skip the interpreter's slow
         # finalisation of half-imported numpy/scipy, as run_node's processes do.
         for stream in (sys.stdout, sys.stderr):
             stream.flush()
         os._exit(0)
+
+
+def module_name_of_process():
+    """What the process runs, for its one-line messages: ``python -m pkg.mod`` or a script."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    name = spec.name if spec is not None else os.path.basename(sys.argv[0] or "python")
+    return name.rsplit(".", 1)[-1]
