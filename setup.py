@@ -84,7 +84,7 @@ setup(
         "parquet": ["pyarrow>=12"],
         # kinetosis score --recursive --scheduler ADDRESS (Dask cluster)
         "fleet": ["dask[distributed]>=2023.1"],
-        "test": ["pytest>=7", "pytest-xdist>=3", "hypothesis>=6", "pyulog>=1.0", "pymavlink>=2.4", "pyarrow>=12",
+        "test": ["pytest>=7", "pytest-xdist>=3", "pytest-timeout>=2", "hypothesis>=6", "pyulog>=1.0", "pymavlink>=2.4", "pyarrow>=12",
                  "dask[distributed]>=2023.1"],
     },
     zip_safe=True,

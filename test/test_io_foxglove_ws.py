@@ -122,8 +122,9 @@ def assert_equal_to_bag(messages, want):
 
 
 async def sdk_client(port, topic, wanted, subprotocols=(SDK_SUBPROTOCOL,), timeout=40.0,
-                     connect_tries=80):
-    """A Foxglove client: channels by topic and ``wanted`` (log_ns, cdr) of ``topic``."""
+                     connect_tries=80, messages=None):
+    """A Foxglove client: channels by topic and ``wanted`` (log_ns, cdr) of ``topic`` (appended
+    to ``messages`` as they come, when given: the caller can watch the progress)."""
     import websockets
 
     for _ in range(connect_tries):
@@ -135,7 +136,8 @@ async def sdk_client(port, topic, wanted, subprotocols=(SDK_SUBPROTOCOL,), timeo
             await asyncio.sleep(0.25)
     else:
         raise AssertionError(f"no server on port {port}")
-    channels, messages = {}, []
+    channels = {}
+    messages = [] if messages is None else messages
     async with ws:
         negotiated = ws.subprotocol
         deadline = time.monotonic() + timeout
@@ -259,12 +261,12 @@ def _stalled_client(port, subprotocol, topic):
                  .encode())
     buf = b""
     while b"\r\n\r\n" not in buf:
-        buf += sock.recv(4096)
+        buf += _recv_some(sock, 4096)
     head, buf = buf.split(b"\r\n\r\n", 1)
     assert b" 101 " in head.split(b"\r\n")[0], head
     while True:  # unmasked server text frames until the advertise
         while len(buf) < 2 or len(buf) < _frame_length(buf):
-            buf += sock.recv(65536)
+            buf += _recv_some(sock, 65536)
         n = _frame_length(buf)
         frame, buf = buf[:n], buf[n:]
         payload = frame[n - _payload_length(frame):]
@@ -278,6 +280,13 @@ def _stalled_client(port, subprotocol, topic):
         else bytes([0x81, 0x80 | len(text)])
     sock.sendall(header + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(text)))
     return sock
+
+
+def _recv_some(sock, n):
+    data = sock.recv(n)
+    if not data:  # the server closed the connection: fail, do not spin on empty reads
+        raise AssertionError("the server closed the connection during the handshake")
+    return data
 
 
 def _payload_length(buf):
@@ -301,19 +310,26 @@ def test_several_clients_get_everything_and_a_stalled_one_slows_nobody():
     protocol subscribes and never reads: the publisher's time per message stays within 3x of
     the run without the stalled clients (same process), the front counts the frames it dropped
     for the stalled legacy client, and nothing is lost for the others."""
-    n, big = 1500, 60_000  # 60 kB messages: the stalled sockets' buffers fill quickly
+    n, big, backlog = 1500, 60_000, 256  # 60 kB messages: the stalled sockets' buffers fill quickly
     encoder = Vector3StampedCdr("base_link" + "x" * big)
     payloads = [encoder.encode(_stamped(i), float(i), 0.0, 0.0) for i in range(n)]
 
-    async def scenario(view, stall):
-        stalled = []
-        if stall:
-            stalled = [_stalled_client(view.port, SDK_SUBPROTOCOL, FMSS),
-                       _stalled_client(view.compat_port, LEGACY_SUBPROTOCOL, FMSS)]
-        readers = [asyncio.ensure_future(sdk_client(view.port, FMSS, n)),
-                   asyncio.ensure_future(sdk_client(view.port, FMSS, n)),
-                   asyncio.ensure_future(sdk_client(view.compat_port, FMSS, n,
-                                                    subprotocols=(LEGACY_SUBPROTOCOL,)))]
+    async def keep_within_backlog(received, sent, deadline):
+        # The readers must not fall a backlog behind (they would lose the oldest, by design):
+        # on a loaded machine the publisher waits for them, never for the stalled clients.
+        while min(len(r) for r in received) < sent - backlog // 2:
+            assert time.monotonic() < deadline, [len(r) for r in received]
+            await asyncio.sleep(0.005)
+
+    async def scenario(view, stalled):
+        received = [[], [], []]
+        readers = [asyncio.ensure_future(sdk_client(view.port, FMSS, n, timeout=180.0,
+                                                    messages=received[0])),
+                   asyncio.ensure_future(sdk_client(view.port, FMSS, n, timeout=180.0,
+                                                    messages=received[1])),
+                   asyncio.ensure_future(sdk_client(view.compat_port, FMSS, n, timeout=180.0,
+                                                    subprotocols=(LEGACY_SUBPROTOCOL,),
+                                                    messages=received[2]))]
         deadline = time.monotonic() + 60.0
         while view.listener.subscriptions < 3 + len(stalled):
             assert time.monotonic() < deadline, f"{view.listener.subscriptions} subscriptions"
@@ -326,16 +342,22 @@ def test_several_clients_get_everything_and_a_stalled_one_slows_nobody():
             spent += time.perf_counter() - t0
             if i % 10 == 9:
                 await asyncio.sleep(0.02)  # 10-message bursts: readers keep up, stalled do not
-        results = await asyncio.gather(*readers)
-        for sock in stalled:
-            sock.close()
-        return spent / n, results
+                await keep_within_backlog(received, i + 1, deadline + 150.0)
+        return spent / n, await asyncio.gather(*readers)
 
     specs = channel_specs({FMSS: VECTOR3_STAMPED, "/imu": "sensor_msgs/msg/Imu"})
     timings = {}
     for stall in (False, True):
-        with FoxgloveView(specs, port=0, compat_port=0, backlog=256) as view:
-            per_msg, results = asyncio.run(scenario(view, stall))
+        with FoxgloveView(specs, port=0, compat_port=0, backlog=backlog) as view:
+            stalled = []
+            try:
+                if stall:
+                    stalled = [_stalled_client(view.port, SDK_SUBPROTOCOL, FMSS),
+                               _stalled_client(view.compat_port, LEGACY_SUBPROTOCOL, FMSS)]
+                per_msg, results = asyncio.run(scenario(view, stalled))
+            finally:
+                for sock in stalled:
+                    sock.close()
             timings[stall] = per_msg
             for negotiated, channels, messages in results:
                 assert set(channels) == {FMSS, "/imu"}
@@ -348,3 +370,43 @@ def test_several_clients_get_everything_and_a_stalled_one_slows_nobody():
             else:
                 assert dropped == 0
     assert timings[True] < 3.0 * timings[False] + 50e-6, timings
+
+
+def test_close_cuts_stalled_clients_off_within_its_timeout():
+    """A client that stopped reading cannot take its close frame once its socket is full:
+    foxglove-sdk's stop() would wait for it for ever (a view node then hangs on Ctrl-C).
+    close() returns within its timeout and counts the stalled clients it cut off, one per
+    protocol; a client that reads is closed normally and gets everything first."""
+    import threading
+
+    n = 400
+    payload = Vector3StampedCdr("base_link" + "x" * 60_000).encode(_stamped(0), 0.0, 0.0, 0.0)
+    view = FoxgloveView(channel_specs({FMSS: VECTOR3_STAMPED}), port=0, compat_port=0,
+                        backlog=n)
+    stalled = [_stalled_client(view.port, SDK_SUBPROTOCOL, FMSS),
+               _stalled_client(view.compat_port, LEGACY_SUBPROTOCOL, FMSS)]
+    try:
+        async def publish_to_a_reader():
+            reader = asyncio.ensure_future(sdk_client(view.port, FMSS, n, timeout=120.0))
+            while view.listener.subscriptions < 3:
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(0.3)  # the front's upstream subscription is in place
+            for i in range(n):  # 24 MB for each stalled client: far beyond its socket buffers
+                view.publish(FMSS, payload, _stamped(i))
+                if i % 10 == 9:
+                    await asyncio.sleep(0.01)
+            return await reader
+
+        _, _, messages = asyncio.run(publish_to_a_reader())
+        assert len(messages) == n
+        closing = threading.Thread(target=view.close, daemon=True)
+        t0 = time.monotonic()
+        closing.start()
+        closing.join(30.0)
+        took = time.monotonic() - t0
+        assert not closing.is_alive(), "close() still waits for the stalled clients after 30 s"
+        assert took < 2.0, took
+        assert view.stats()["clients_cut_at_close"] >= 2, view.stats()
+    finally:
+        for sock in stalled:
+            sock.close()

@@ -65,7 +65,10 @@ def test_graph_view_serves_the_graph_equal_to_its_recorded_bag(tmp_path, monkeyp
     assert_equal_to_bag(messages, want)
 
 
-def test_stalled_client_is_counted_in_diagnostics(tmp_path):
+def test_stalled_client_is_counted_in_diagnostics_and_does_not_delay_ctrl_c(tmp_path):
+    """A stalled legacy client shows up as dropped frames (WARN) on /diagnostics; with it and a
+    stalled SDK client still connected, their sockets full, Ctrl-C stops the node at once
+    (exit 0; foxglove-sdk's own stop() would wait for them for ever) and it says it cut them."""
     import rclpy
     from rclpy.node import Node
 
@@ -99,13 +102,14 @@ def test_stalled_client_is_counted_in_diagnostics(tmp_path):
         while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
         assert pub.get_subscription_count() >= 1, node_proc.stderr.read() if node_proc.poll() else ""
-        stalled = None
-        for _ in range(100):
-            try:
-                stalled = _stalled_client(port + 1, LEGACY_SUBPROTOCOL, FMSS)
-                break
-            except OSError:
-                time.sleep(0.2)
+        stalled = []
+        for client_port, protocol in ((port + 1, LEGACY_SUBPROTOCOL), (port, SDK_SUBPROTOCOL)):
+            for _ in range(100):
+                try:
+                    stalled.append(_stalled_client(client_port, protocol, FMSS))
+                    break
+                except OSError:
+                    time.sleep(0.2)
         big = "base_link" + "x" * 60_000
         msg = Vector3Stamped()
         msg.header.frame_id = big
@@ -119,13 +123,23 @@ def test_stalled_client_is_counted_in_diagnostics(tmp_path):
             views = [s for s in statuses if s["name"] == "foxglove_view"]
             if views and int(views[-1]["values"]["dropped_frames"]) > 0:
                 break
-        stalled.close()
+        assert node_proc.poll() is None, node_proc.stderr.read()
+        os.killpg(node_proc.pid, signal.SIGINT)  # the stalled clients are still connected
+        t0 = time.monotonic()
+        try:
+            _, stderr = node_proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(node_proc.pid, signal.SIGKILL)
+            raise AssertionError("the view node still runs 20 s after Ctrl-C") from None
+        stop_s = time.monotonic() - t0
     finally:
+        for sock in stalled:
+            sock.close()
         rclpy.try_shutdown(context=context)
         os.environ.clear()
         os.environ.update(saved)
         if node_proc.poll() is None:
-            os.killpg(node_proc.pid, signal.SIGINT)
+            os.killpg(node_proc.pid, signal.SIGKILL)
             node_proc.wait(20)
         lock.close()
     views = [s for s in statuses if s["name"] == "foxglove_view"]
@@ -134,4 +148,6 @@ def test_stalled_client_is_counted_in_diagnostics(tmp_path):
     assert dropping, views[-1]
     assert int(dropping[0]["values"]["published"]) > 0
     assert dropping[0]["level"] == 1 and "stalled" in dropping[0]["message"]
-    assert node_proc.returncode == 0
+    assert node_proc.returncode == 0, stderr
+    assert stop_s < 5.0, stop_s  # within 2 s on a quiet machine (nodes/lifecycle.py)
+    assert "connections were cut" in stderr and "Traceback" not in stderr, stderr

@@ -22,6 +22,14 @@ keeps at most ``backlog`` messages per client and drops the oldest; the front ke
 queue per client as well, drops the oldest data frame when a client stalls and counts it
 (``stats()["dropped_frames"]``), and never drops a control frame (a client whose control queue
 overflows is disconnected, as the SDK does).
+
+Nothing a client does delays the shutdown either: :meth:`FoxgloveView.close` returns within
+its ``timeout_s`` (``CLOSE_TIMEOUT_S``).  Why that needs care: the SDK's ``stop()`` waits for
+every client to take its close frame, which a client whose socket is full (it stopped reading)
+never does, so it would wait for ever (a view node then hung on Ctrl-C).  ``stop()`` runs on a
+daemon thread, and a client it still waits for at the deadline is cut off by the process exit;
+the front aborts such a client's connection itself.  Both are counted
+(``stats()["clients_cut_at_close"]``).
 """
 from __future__ import annotations
 
@@ -34,6 +42,7 @@ SDK_SUBPROTOCOL = "foxglove.sdk.v1"
 LEGACY_SUBPROTOCOL = "foxglove.websocket.v1"
 DEFAULT_PORT = 8765
 DEFAULT_BACKLOG = 1024
+CLOSE_TIMEOUT_S = 1.0  # a node must stop within 2 s of SIGINT (nodes/lifecycle.py)
 
 
 @dataclass(frozen=True)
@@ -67,19 +76,40 @@ def channel_specs(topics, typestore=None):
     return [ChannelSpec(t, m, ros2msg_definition(m, typestore)) for t, m in topics.items()]
 
 
+def _stop_within(stop, timeout_s) -> bool:
+    """Call ``stop()`` on a daemon thread; True when it returned within ``timeout_s``.
+
+    foxglove-sdk's ``stop()`` releases the GIL while it waits for its clients, so the thread
+    costs nothing if it never returns; the process exit ends it."""
+    thread = threading.Thread(target=stop, name="foxglove-server-stop", daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    return not thread.is_alive()
+
+
 class _SubscribeListener:
-    """foxglove ServerListener: counts subscriptions, sets an event on the first."""
+    """foxglove ServerListener: counts subscriptions and subscribed clients, sets an event on
+    the first subscription."""
 
     def __init__(self):
         self.first_subscription = threading.Event()
         self.subscriptions = 0
+        self._per_client = collections.Counter()
+
+    @property
+    def subscribed_clients(self) -> int:
+        return len(self._per_client)
 
     def on_subscribe(self, client, channel):
         self.subscriptions += 1
+        self._per_client[client.id] += 1
         self.first_subscription.set()
 
     def on_unsubscribe(self, client, channel):
         self.subscriptions = max(0, self.subscriptions - 1)
+        self._per_client[client.id] -= 1
+        if self._per_client[client.id] <= 0:
+            del self._per_client[client.id]
 
 
 class FoxgloveView:
@@ -113,6 +143,7 @@ class FoxgloveView:
                                             message_backlog_size=backlog)
         self.host = host
         self.published = 0
+        self.clients_cut_at_close = 0
         self.front = None
         if compat_port != -1:
             if compat_port is None:
@@ -122,7 +153,7 @@ class FoxgloveView:
                 self.front = LegacyFront(host, front_port, ("127.0.0.1", self.server.port),
                                          backlog)
             except BaseException:
-                self.server.stop()
+                _stop_within(self.server.stop, CLOSE_TIMEOUT_S)
                 raise
 
     @property
@@ -153,12 +184,15 @@ class FoxgloveView:
     def stats(self) -> dict:
         front = self.front.stats() if self.front else {"legacy_clients": 0, "dropped_frames": 0}
         return {"published": self.published, "subscriptions": self.listener.subscriptions,
-                **front}
+                **front, "clients_cut_at_close": self.clients_cut_at_close}
 
-    def close(self):
+    def close(self, timeout_s=CLOSE_TIMEOUT_S):
+        """Stop both servers within ``timeout_s`` (half each); clients that did not take their
+        close frame by then (stalled ones) are counted in ``stats()["clients_cut_at_close"]``."""
         if self.front is not None:
-            self.front.close()
-        self.server.stop()
+            self.clients_cut_at_close += self.front.close(timeout_s / 2)
+        if not _stop_within(self.server.stop, timeout_s / 2):
+            self.clients_cut_at_close += max(1, self.listener.subscribed_clients)
         for channel in self._channels.values():
             channel.close()
 
@@ -217,6 +251,8 @@ class LegacyFront:
         self.backlog = backlog
         self.clients = set()
         self.dropped = 0  # data frames dropped for stalled clients, all clients ever
+        self.cut_at_close = 0  # clients that had not closed within the grace time of close()
+        self._grace_s = CLOSE_TIMEOUT_S
         self._loop = asyncio.new_event_loop()
         self._started = threading.Event()
         self._error = None
@@ -246,7 +282,14 @@ class LegacyFront:
             self._started.set()
             await self._stop.wait()
             server.close()
-            await server.wait_closed()
+            try:
+                await asyncio.wait_for(server.wait_closed(), self._grace_s)
+            except TimeoutError:  # a stalled client cannot take its close frame: cut it off
+                stuck = list(server.connections)
+                self.cut_at_close = len(stuck)
+                for connection in stuck:
+                    connection.transport.abort()
+                await server.wait_closed()
 
     async def _handle(self, client):
         from websockets.asyncio.client import connect
@@ -300,7 +343,13 @@ class LegacyFront:
     def stats(self) -> dict:
         return {"legacy_clients": len(self.clients), "dropped_frames": self.dropped}
 
-    def close(self):
+    def close(self, timeout_s=CLOSE_TIMEOUT_S) -> int:
+        """Stop within ``timeout_s``; the number of clients cut off because they did not take
+        their close frame within 80 % of it."""
+        self._grace_s = 0.8 * timeout_s
         if self._loop.is_running():
             self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(10)
+        self._thread.join(timeout_s)
+        if self._thread.is_alive():  # still cutting them off: the process exit ends it
+            return max(1, len(self.clients))
+        return self.cut_at_close

@@ -120,7 +120,14 @@ class FoxgloveViewNode(Node):
             self.types, self.get_clock().now().nanoseconds, [status]))
 
     def close(self):
+        from kinetosis_ros.io.foxglove_ws import CLOSE_TIMEOUT_S
+
         self.view.close()
+        cut = self.view.stats()["clients_cut_at_close"]
+        if cut:
+            self.get_logger().warning(f"{cut} client(s) had stopped reading and did not take the "
+                                      f"close within {CLOSE_TIMEOUT_S:g} s: their connections "
+                                      "were cut")
 
 
 def ros_arguments(args):
