@@ -12,10 +12,13 @@ import math
 
 import numpy as np
 
-from kinetosis_ros.io.cdr import _IMU_DOUBLES_BYTES
+from kinetosis_ros.io.cdr import _IMU_DOUBLES_BYTES, _first_double_offset
 from kinetosis_ros.models.jit import njit
 from kinetosis_ros.models.validity import (BAD_ORIENTATION, NON_FINITE, OK, OUT_OF_RANGE,
                                            SENSOR_RANGE)
+
+# The one CDR alignment rule of io/cdr.py, compiled for the kernel (not a second copy of it).
+_first_double_offset_compiled = njit(cache=True)(_first_double_offset)
 
 
 class ImuBatchDecoded:
@@ -61,7 +64,7 @@ def _imu_batch_kernel(buffer, starts, sizes, frame, rate_max, force_max, q_tol,
         if size < 16 or buffer[a] != 0 or buffer[a + 1] != 1:
             return False
         str_len = buffer[a + 12:a + 16].view(np.uint32)[0]
-        first = 4 + ((12 + str_len + 7) // 8) * 8
+        first = _first_double_offset_compiled(str_len)
         if first + _IMU_DOUBLES_BYTES != size:   # the 37 doubles after the header
             return False
         stamp_ns[i] = (np.int64(buffer[a + 4:a + 8].view(np.int32)[0]) * 1_000_000_000
