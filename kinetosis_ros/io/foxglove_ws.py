@@ -284,7 +284,7 @@ class LegacyFront:
             server.close()
             try:
                 await asyncio.wait_for(server.wait_closed(), self._grace_s)
-            except TimeoutError:  # a stalled client cannot take its close frame: cut it off
+            except asyncio.TimeoutError:  # a stalled client cannot take its close frame
                 stuck = list(server.connections)
                 self.cut_at_close = len(stuck)
                 for connection in stuck:
