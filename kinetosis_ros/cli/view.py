@@ -126,16 +126,6 @@ def bag_channel_specs(bag, topics):
     return specs
 
 
-def report_cut_clients(stats):
-    """One stderr line when closing had to cut stalled clients off (they lose nothing else)."""
-    from kinetosis_ros.io.foxglove_ws import CLOSE_TIMEOUT_S
-
-    if stats["clients_cut_at_close"]:
-        print(f"kinetosis view: {stats['clients_cut_at_close']} client(s) had stopped reading and "
-              f"did not take the close within {CLOSE_TIMEOUT_S:g} s: their connections were cut",
-              file=sys.stderr)
-
-
 def serve_bag(args):
     from kinetosis_ros.io.bags import open_bag
 
@@ -148,7 +138,8 @@ def serve_bag(args):
         finally:
             view.close()
             stats = view.stats()
-            report_cut_clients(stats)
+            if line := view.cut_clients_message():
+                print(f"kinetosis view: {line}", file=sys.stderr)
     if args.json:
         from kinetosis_ros.cli.output import emit_json
 

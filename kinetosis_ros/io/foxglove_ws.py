@@ -29,7 +29,7 @@ every client to take its close frame, which a client whose socket is full (it st
 never does, so it would wait for ever (a view node then hung on Ctrl-C).  ``stop()`` runs on a
 daemon thread, and a client it still waits for at the deadline is cut off by the process exit;
 the front aborts such a client's connection itself.  Both are counted
-(``stats()["clients_cut_at_close"]``).
+(``stats()["clients_cut_at_close"]``; the SDK's side as one, since it does not say how many).
 """
 from __future__ import annotations
 
@@ -88,28 +88,18 @@ def _stop_within(stop, timeout_s) -> bool:
 
 
 class _SubscribeListener:
-    """foxglove ServerListener: counts subscriptions and subscribed clients, sets an event on
-    the first subscription."""
+    """foxglove ServerListener: counts subscriptions, sets an event on the first."""
 
     def __init__(self):
         self.first_subscription = threading.Event()
         self.subscriptions = 0
-        self._per_client = collections.Counter()
-
-    @property
-    def subscribed_clients(self) -> int:
-        return len(self._per_client)
 
     def on_subscribe(self, client, channel):
         self.subscriptions += 1
-        self._per_client[client.id] += 1
         self.first_subscription.set()
 
     def on_unsubscribe(self, client, channel):
         self.subscriptions = max(0, self.subscriptions - 1)
-        self._per_client[client.id] -= 1
-        if self._per_client[client.id] <= 0:
-            del self._per_client[client.id]
 
 
 class FoxgloveView:
@@ -192,9 +182,19 @@ class FoxgloveView:
         if self.front is not None:
             self.clients_cut_at_close += self.front.close(timeout_s / 2)
         if not _stop_within(self.server.stop, timeout_s / 2):
-            self.clients_cut_at_close += max(1, self.listener.subscribed_clients)
+            # The SDK unsubscribes every client before it waits and does not say which ones it
+            # waits for: one at least.
+            self.clients_cut_at_close += 1
         for channel in self._channels.values():
             channel.close()
+
+    def cut_clients_message(self) -> str | None:
+        """The one line for the user when :meth:`close` had to cut stalled clients off."""
+        cut = self.clients_cut_at_close
+        if not cut:
+            return None
+        return (f"{cut} client(s) had stopped reading and did not take the close within "
+                f"{CLOSE_TIMEOUT_S:g} s: their connections were cut")
 
     def __enter__(self):
         return self

@@ -120,14 +120,9 @@ class FoxgloveViewNode(Node):
             self.types, self.get_clock().now().nanoseconds, [status]))
 
     def close(self):
-        from kinetosis_ros.io.foxglove_ws import CLOSE_TIMEOUT_S
-
         self.view.close()
-        cut = self.view.stats()["clients_cut_at_close"]
-        if cut:
-            self.get_logger().warning(f"{cut} client(s) had stopped reading and did not take the "
-                                      f"close within {CLOSE_TIMEOUT_S:g} s: their connections "
-                                      "were cut")
+        if line := self.view.cut_clients_message():
+            self.get_logger().warning(line)
 
 
 def ros_arguments(args):
