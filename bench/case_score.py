@@ -234,8 +234,9 @@ t0 = time.perf_counter()
 import kinetosis_ros.cli.score, kinetosis_ros.io.scoring, kinetosis_ros.models.pipeline
 print(time.perf_counter() - t0)
 """
-"""What ``kinetosis score`` imports before it reads a byte (numpy, numba; no longer
-scipy.signal or rosbags): the part of its time no reading path can remove."""
+"""What ``kinetosis score`` imports before it reads a byte (numpy; numba only when the kernels
+are not built ahead of time; no longer scipy.signal or rosbags): the part of its time no
+reading path can remove."""
 
 ROSBAGS_FACTOR = 4.0
 FLOOR_FACTOR = 2.0

@@ -128,6 +128,7 @@ def machine_info():
     return {
         "cores": os.cpu_count(),
         "cpu_model": cpu,
+        "kernels_ahead_of_time": ensure_aot_kernels(),
         "python": platform.python_version(),
         "numpy": np.__version__,
         "numba": numba.__version__,
@@ -301,6 +302,26 @@ def run_measured(argv, env=None, timeout_s=600.0, cwd=None, details=None):
             details["cpu_s"] = float(fields[3])
         err = head
     return proc.returncode, wall, rss_mb, proc.stdout.decode(errors="replace"), err
+
+
+def ensure_aot_kernels():
+    """Build the ahead-of-time kernels for these sources if they are not (``kinetosis kernels
+    --build``, as scripts/bootstrap.sh does on install), so that every case measures what an
+    installed ``kinetosis`` runs; True when they are built."""
+    import json
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-m", "kinetosis_ros.cli.main", "kernels", "--build",
+                          "--json"], capture_output=True, text=True, timeout=900,
+                         env=python_env())
+    try:
+        built = bool(json.loads(run.stdout)["built"])
+    except (ValueError, KeyError):
+        built = False
+    if not built:
+        log(f"kernels: not built ahead of time, the cases run numba's JIT: {run.stderr.strip()}")
+    return built
 
 
 def python_env(**overrides):

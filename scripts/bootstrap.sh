@@ -21,3 +21,8 @@ if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ]; then
   .venv/bin/kinetosis ros-install --prefix "$PWD/.venv" > /dev/null
   touch "$stamp"
 fi
+# The scoring kernels, compiled ahead of time for the current sources (about 30 s when they
+# changed, 0.5 s otherwise): a run then loads them without importing numba.  Without a C
+# compiler the kernels stay on numba's JIT, which gives the same results, slower to start.
+.venv/bin/kinetosis kernels --build > /dev/null \
+  || echo "bootstrap: ahead-of-time kernels not built; numba's JIT is used (same results)" >&2

@@ -13,7 +13,7 @@ from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import head_inputs_from_body_states, head_inputs_from_imu
 from kinetosis_ros.models.parameters import IN1Params
 from kinetosis_ros.models.svc_in1 import IN1SVC, STATE_SLICES, equilibrium_state, rhs_numpy
-from kinetosis_ros.models.jit import numba as _numba
+from kinetosis_ros.models.jit import numba_installed
 from motion import sine_motion
 
 DT = 0.01
@@ -22,7 +22,7 @@ CASES = {  # name: (duration s, f_z amplitude m/s^2, frequency Hz)
     "A": (7200.0, 9.81 * np.sqrt(2) * 0.234, 0.2),
     "B": (3600.0, 1.0, 0.1),
 }
-needs_numba = pytest.mark.skipif(_numba is None, reason="numba is not installed")
+needs_numba = pytest.mark.skipif(not numba_installed(), reason="numba is not installed")
 
 
 def vertical_case(name, duration_s=None):
@@ -172,7 +172,7 @@ def test_compiled_kernel_equals_numpy_equations(integrator):
     np.testing.assert_allclose(fast.msi_pct, reference.msi_pct, rtol=1e-10, atol=1e-14)
 
 
-@pytest.mark.parametrize("use_numba", [True, False] if _numba is not None else [False])
+@pytest.mark.parametrize("use_numba", [True, False] if numba_installed() else [False])
 def test_chunked_stream_equals_one_run(use_numba):
     inputs, dt = six_dof_inputs(duration_s=40.0)
     model = IN1SVC(use_numba=use_numba)

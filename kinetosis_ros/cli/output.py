@@ -51,11 +51,47 @@ def json_text(document):
 
 
 def progress(iterable=None, total=None, desc=None, disable=None, unit="it"):
-    """A tqdm progress bar on stderr (off when stderr is not a terminal and CI is set)."""
-    from tqdm.auto import tqdm
+    """A tqdm progress bar on stderr; ``disable=None``: off when stderr is not a terminal
+    (then tqdm is not even imported: ~0.1 s of a scripted ``kinetosis score``)."""
+    if disable is None:
+        disable = not _is_terminal(sys.stderr)
+    if disable:
+        return _NoProgress(iterable, total)
+    from tqdm import tqdm
 
-    return tqdm(iterable, total=total, desc=desc, file=sys.stderr, disable=disable, leave=False,
-                unit=unit)
+    return tqdm(iterable, total=total, desc=desc, file=sys.stderr, leave=False, unit=unit)
+
+
+def _is_terminal(stream):
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):   # replaced or closed
+        return False
+
+
+class _NoProgress:
+    """What a disabled tqdm bar does: iterate, count, nothing shown."""
+
+    def __init__(self, iterable=None, total=None):
+        self.iterable, self.total, self.n = iterable, total, 0
+
+    def __iter__(self):
+        return iter(self.iterable)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def update(self, n=1):
+        self.n += n
+
+    def set_description(self, desc=None, refresh=True):
+        pass
+
+    def close(self):
+        pass
 
 
 def sig(value, digits=3):

@@ -53,29 +53,48 @@ def imu_cdr_batch_classified(batch, frame_id_bytes, limits=SENSOR_RANGE):
     return out if ok else None
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _u32_le(buffer, i):
+    """The little-endian uint32 at byte ``i`` of ``buffer`` (any alignment)."""
+    return (np.uint32(buffer[i]) | (np.uint32(buffer[i + 1]) << 8)
+            | (np.uint32(buffer[i + 2]) << 16) | (np.uint32(buffer[i + 3]) << 24))
+
+
+@njit(cache=True, readonly=(0, 3), signature=(
+    "b1(u1[::1], i8[::1], i8[::1], u1[::1], f8, f8, f8, i8[::1], f8[:, ::1], b1[::1], u1[::1],"
+    " b1[::1])"))
 def _imu_batch_kernel(buffer, starts, sizes, frame, rate_max, force_max, q_tol,
                       stamp_ns, values, has_orientation, status, frame_matches):
     """One pass per message: layout check, stamp, the 10 used doubles (orientation at double
     0, its covariance[0] at 4, angular velocity at 13, linear acceleration at 25), the status
-    in classify's precedence (non-finite > out of range > bad orientation), the frame test."""
+    in classify's precedence (non-finite > out of range > bad orientation), the frame test.
+
+    The doubles are read through eight float64 views of the buffer, one per byte phase (a
+    message's doubles are 8-aligned within its CDR payload, not within the chunk): a view
+    made per message cost half of the whole decoding."""
+    phases = []
+    for p in range(8):
+        whole = (buffer.shape[0] - p) // 8
+        phases.append(buffer[p:p + 8 * whole].view(np.float64))
     for i in range(starts.shape[0]):
         a, size = starts[i], sizes[i]
         if size < 16 or buffer[a] != 0 or buffer[a + 1] != 1:
             return False
-        str_len = buffer[a + 12:a + 16].view(np.uint32)[0]
+        str_len = _u32_le(buffer, a + 12)
         first = _first_double_offset_compiled(str_len)
         if first + _IMU_DOUBLES_BYTES != size:   # the 37 doubles after the header
             return False
-        stamp_ns[i] = (np.int64(buffer[a + 4:a + 8].view(np.int32)[0]) * 1_000_000_000
-                       + np.int64(buffer[a + 8:a + 12].view(np.uint32)[0]))
-        d = buffer[a + first:a + size].view(np.float64)
+        stamp_ns[i] = (np.int64(np.int32(_u32_le(buffer, a + 4))) * 1_000_000_000
+                       + np.int64(_u32_le(buffer, a + 8)))
+        offset = a + first
+        d = phases[offset % 8]
+        j = offset // 8
         for k in range(4):
-            values[i, k] = d[k]
+            values[i, k] = d[j + k]
         for k in range(3):
-            values[i, 4 + k] = d[13 + k]
-            values[i, 7 + k] = d[25 + k]
-        has_orientation[i] = d[4] != -1.0
+            values[i, 4 + k] = d[j + 13 + k]
+            values[i, 7 + k] = d[j + 25 + k]
+        has_orientation[i] = d[j + 4] != -1.0
         finite, in_range = True, True
         for k in range(10):
             finite = finite and math.isfinite(values[i, k])

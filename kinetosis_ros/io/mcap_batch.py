@@ -74,7 +74,8 @@ def _walk_py(buf, end, fill, ops, starts, lengths, channels, log_times):
     return n, pos, 0
 
 
-_walk_kernel = njit(cache=True)(_walk_py)
+_walk_kernel = njit(cache=True, readonly=(0,), signature=(
+    "UniTuple(i8, 3)(u1[::1], i8, b1, u1[::1], i8[::1], i8[::1], i8[::1], i8[::1])"))(_walk_py)
 
 
 @dataclass

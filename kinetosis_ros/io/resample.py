@@ -88,7 +88,7 @@ class UniformResampler:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0,) + tuple(value_shape))
 
 
-@njit(cache=True)
+@njit(cache=True, signature="void(f8[::1], f8[:, ::1], f8[::1], f8[:, ::1], i8, i8)")
 def _interp_columns(x, values, xg, out, q_start, q_stop):
     """``out[:, j] = np.interp(xg, x, values[:, j])`` for every column in one walk (``x``
     strictly increasing, ``xg`` non-decreasing), then columns ``q_start:q_stop`` (a quaternion)

@@ -15,8 +15,8 @@ design and run them costs ~1 s of CPU, more than reading and scoring a one-hour 
   they return the same bits as ``scipy.signal.lfilter``/``sosfilt`` (tested); without numba
   they call scipy.
 
-Cache: ``$KINETOSIS_CACHE_DIR``, else ``$XDG_CACHE_HOME/kinetosis_ros``, else
-``~/.cache/kinetosis_ros``; one file, ``filter_designs.json``; safe to delete.
+Cache: one file, ``filter_designs.json``, in :func:`~kinetosis_ros.models.cache.cache_dir`;
+safe to delete.
 """
 from __future__ import annotations
 
@@ -27,24 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetosis_ros.models.cache import cache_dir
 from kinetosis_ros.models.jit import njit, numba_wanted
 
 CACHE_FILE = "filter_designs.json"
 _MEMORY = {}   # key -> tuple of arrays, this process
 _DISK = None   # the cache file's entries, read once
-
-
-def cache_dir() -> Path | None:
-    """Where :func:`design` keeps its coefficients (see the module doc); None when there is
-    no home directory to put it in (designs are then made in every run)."""
-    explicit = os.environ.get("KINETOSIS_CACHE_DIR")
-    if explicit:
-        return Path(explicit)
-    try:
-        base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    except (RuntimeError, KeyError):   # no HOME and no passwd entry
-        return None
-    return Path(base) / "kinetosis_ros"
 
 
 def design(name, compute, *args):
@@ -126,7 +114,8 @@ def clear_memory():
 # --------------------------------------------------------------------------------------------
 # the recursions
 # --------------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True,
+      signature="void(f8[::1], f8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1])")
 def _lfilter_kernel(b, a, x, z, y):
     """Direct form II transposed over the rows of ``x`` (N, T), state ``z`` (N, order) updated
     in place; the operation order of scipy's ``lfilter`` C loop (coefficients already divided
@@ -145,7 +134,7 @@ def _lfilter_kernel(b, a, x, z, y):
             y[i, k] = yn
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, signature="void(f8[:, ::1], f8[:, ::1], f8[:, :, ::1])")
 def _sosfilt_kernel(sos, x, zi):
     """Cascaded second-order sections over the rows of ``x`` (N, T) in place, state ``zi``
     (N, sections, 2); the operation order of scipy's ``sosfilt`` loop."""

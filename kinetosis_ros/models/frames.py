@@ -401,7 +401,7 @@ def _head_inputs_from_imu_compiled(s, omega, q, g):
                       euler_body=out[3], a_body=out[4])
 
 
-@njit(cache=True)
+@njit(cache=True, signature="b1(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8, f8[:, :, ::1])")
 def _head_inputs_kernel(s, omega, q, g, out):
     """Fill ``out`` (5, T, 3) = a_head, omega_head, gravity_head, euler_body, a_body; False
     (``out`` incomplete) at the first non-finite sample or non-unit quaternion (|q| - 1 > 1e-3,

@@ -19,7 +19,7 @@ import numpy as np
 
 from kinetosis_ros.models import severity, svc_linear, svc_nonlinear
 from kinetosis_ros.models.frames import head_inputs_from_imu_scalar
-from kinetosis_ros.models.jit import njit, numba
+from kinetosis_ros.models.jit import njit, numba_installed
 from kinetosis_ros.models.svc_nonlinear import _integrate_one_kernel
 
 OUT_COLUMNS = ("conflict_x", "conflict_y", "conflict_z", "fmss", "drive", "norm")
@@ -140,7 +140,7 @@ class OneSampleStep:
         filters = svc_linear.axis_filters(params, self.dt_s)
         self.filt_b = np.array([np.asarray(b) / a[0] for b, a in filters], dtype=np.float64)
         self.filt_a = np.array([np.asarray(a) / a[0] for b, a in filters], dtype=np.float64)
-        self.compiled = numba is not None and (
+        self.compiled = numba_installed() and (
             nonlinear is None or nonlinear.use_numba or not self.run_nl)
         max_step = nonlinear.max_step_s if nonlinear is not None else \
             svc_nonlinear.DEFAULT_MAX_STEP_S

@@ -55,7 +55,7 @@ from kinetosis_ros.models.canals import adapted_canal_states, canal_rate, intern
 from kinetosis_ros.models.frames import HeadInputs, specific_force_head
 from kinetosis_ros.models.parameters import IN1Params
 from kinetosis_ros.models.severity import LagState, severity_score
-from kinetosis_ros.models.jit import njit as _njit, numba as _numba, numba_wanted, prange as _prange
+from kinetosis_ros.models.jit import njit as _njit, numba_installed, numba_wanted, prange as _prange
 from kinetosis_ros.models.svc_nonlinear import check_dt
 
 N_STATES = 21
@@ -294,7 +294,7 @@ def _integrate_one_kernel(u, dt, n_sub, x, p, method, conflict):
             conflict[k, i] = x[i] - x[3 + i]
 
 
-@_njit(cache=True)
+@_njit(cache=True, signature="void(f8[:, :, ::1], f8, i8, f8[:, ::1], f8[::1], i8, f8[:, :, ::1])")
 def _serial_kernel(u, dt, n_sub, x, p, method, conflict):
     for b in range(u.shape[0]):
         _integrate_one_kernel(u[b], dt, n_sub, x[b], p, method, conflict[b])
@@ -311,7 +311,7 @@ PARALLEL_MIN_WORK = 20000
 
 
 def _integrate_numba(u, dt, n_sub, x, params, method):
-    if _numba is None:
+    if not numba_installed():
         raise ImportError("numba is not installed")
     conflict = np.empty(u.shape[:2] + (3,))
     x = np.ascontiguousarray(x, dtype=np.float64).copy()

@@ -24,7 +24,7 @@ import numpy as np
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models import filters as filter_designs
 from kinetosis_ros.models.frames import E_FROM_FRD, HeadInputs
-from kinetosis_ros.models.jit import njit, numba, numba_wanted
+from kinetosis_ros.models.jit import njit, numba_installed, numba_wanted
 from kinetosis_ros.models.parameters import SVCParams
 from kinetosis_ros.models.severity import LagState, severity_score
 from kinetosis_ros.models.svc_nonlinear import N_STATES, STATE_SLICES, SVCResult, check_dt, rhs_numpy
@@ -388,7 +388,10 @@ def _linear_fmss_py(a, e, g, Ka, B, A, zi, b_hill, n_hill, P, bl, al, lag, confl
         lag[j, 0], lag[j, 1] = l0, l1
 
 
-_linear_fmss_kernel = njit(cache=True)(_linear_fmss_py) if numba is not None else None
+_linear_fmss_kernel = njit(cache=True, signature=(
+    "void(f8[:, :, ::1], f8[:, :, ::1], f8, f8, f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8, f8, f8,"
+    " f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1])"))(_linear_fmss_py) \
+    if numba_installed() else None
 
 
 @dataclass

@@ -37,7 +37,7 @@ import numpy as np
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.canals import adapted_canal_states, canal_rate, internal_canal_rate
 from kinetosis_ros.models.frames import HeadInputs
-from kinetosis_ros.models.jit import njit, numba, numba_wanted, prange
+from kinetosis_ros.models.jit import njit, numba_installed, numba_wanted, prange
 from kinetosis_ros.models.parameters import SVCParams
 from kinetosis_ros.models.severity import LagState, severity_score
 
@@ -230,7 +230,7 @@ def _integrate_one_kernel(u, dt, n_sub, x, p, conflict):
             conflict[k, i] = x[i] - x[3 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, signature="void(f8[:, :, ::1], f8, i8, f8[:, ::1], f8[::1], f8[:, :, ::1])")
 def _serial_kernel(u, dt, n_sub, x, p, conflict):
     for b in range(u.shape[0]):
         _integrate_one_kernel(u[b], dt, n_sub, x[b], p, conflict[b])
@@ -244,7 +244,7 @@ def _parallel_kernel(u, dt, n_sub, x, p, conflict):
 
 def _compile_kernels():
     """The compiled (serial, parallel) kernels; raises ImportError without numba."""
-    if numba is None:
+    if not numba_installed():
         raise ImportError("numba is not installed")
     return _serial_kernel, _parallel_kernel
 
