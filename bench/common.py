@@ -325,8 +325,14 @@ def ensure_aot_kernels():
 
 
 def python_env(**overrides):
-    """Environment for Python children: this interpreter's, unbuffered, plus ``overrides``."""
+    """Environment for Python children: this interpreter's, unbuffered, plus ``overrides``.
+
+    Without ``PYTHONDONTWRITEBYTECODE`` (some sandboxes set it): an installed package has its
+    bytecode compiled (pip does it on install; an editable one on its first import), and a
+    child that compiled ~60 modules from source on every start would add ~0.3 s to each
+    ``kinetosis`` run that no user pays.  The first round of a case writes it."""
     env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     env["PYTHONUNBUFFERED"] = "1"
     env.update({k: str(v) for k, v in overrides.items()})
     return env

@@ -5,6 +5,7 @@ that a whole score agrees bit for bit with the JIT path and that it runs without
 numba; and that a call whose arguments pycc would misread (it does not check them) takes the
 JIT path instead.
 """
+import importlib.util
 import json
 import os
 import re
@@ -61,6 +62,8 @@ def aot_env(tmp_path_factory):
         return env
     if shutil.which("cc") is None and shutil.which("gcc") is None:
         pytest.skip("no C compiler: the ahead-of-time module cannot be built here")
+    if importlib.util.find_spec("numba.pycc") is None:
+        pytest.skip("this numba has no pycc (deprecated by numba): kernels stay on the JIT")
     env = _env(KINETOSIS_CACHE_DIR=str(tmp_path_factory.mktemp("kinetosis_cache")))
     run = subprocess.run(KINETOSIS + ["kernels", "--build"], env=env, capture_output=True,
                          text=True, timeout=600)

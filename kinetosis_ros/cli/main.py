@@ -9,6 +9,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
+from pathlib import Path
 
 import kinetosis_ros
 from kinetosis_ros import cli as cli_package
@@ -32,16 +33,21 @@ def build_parser(command=None):
     parser.add_argument("--version", action="version", version=kinetosis_ros.__version__)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND",
                                        help="one of these (kinetosis COMMAND --help)")
-    names = sorted(m.name for m in pkgutil.iter_modules(cli_package.__path__)
-                   if m.name not in ("main", "common"))  # not commands
-    if command in names:
+    if command is not None and _is_command_module(command):   # without listing the package
         _register(command, subparsers)
         if command in subparsers.choices:
             return _show_defaults(parser)
-        names.remove(command)
+    names = sorted(m.name for m in pkgutil.iter_modules(cli_package.__path__)
+                   if m.name not in ("main", "common", command))  # not commands
     for name in names:
         _register(name, subparsers)
     return _show_defaults(parser)
+
+
+def _is_command_module(name):
+    """A module ``cli/<name>.py`` exists (pkgutil's listing imports inspect: ~25 ms)."""
+    return name not in ("main", "common") and name.isidentifier() and any(
+        (Path(p) / f"{name}.py").is_file() for p in cli_package.__path__)
 
 
 def _show_defaults(parser):

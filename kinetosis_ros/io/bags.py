@@ -90,6 +90,13 @@ class BagReader:
             self.first_malformed = (log_time_ns, reason)
 
     @property
+    def reads_in_any_thread(self):
+        """True when :meth:`batches` may run in another thread than the open (MCAP, read by
+        kinetosis_ros itself); False for rosbags' readers (SQLite connections stay in the
+        thread that opened them)."""
+        return isinstance(self._backend, _McapBackend)
+
+    @property
     def truncated(self):
         return bool(self.partial_reasons)
 
@@ -256,6 +263,8 @@ def _labels_in_mcap_metadata(metadata):
 
 
 def _labels_in_metadata_yaml(text):
+    if PARTIAL_KEY not in text:   # the label's key is not there: no need to parse the YAML
+        return []
     import yaml
 
     try:

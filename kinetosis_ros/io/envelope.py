@@ -13,9 +13,12 @@ width after a merge; that changes nothing for display (each bin still holds its 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from kinetosis_ros.models.jit import njit, numba_wanted
 
 
 @dataclass(frozen=True)
@@ -93,7 +96,46 @@ class EnvelopeBuilder:
 
 def _bin_extremes(t, v, width):
     """(bins, 4, columns) = t of min, min, t of max, max of consecutive ``width``-sample bins.
-    (Scored series are finite: the scorer rejects or drops NaN input before the models.)"""
+    (Scored series are finite: the scorer rejects or drops NaN input before the models.)
+    Compiled where numba is (:func:`_bin_extremes_kernel`, the same picks as numpy's
+    argmin/argmax: the first extreme of a bin, a NaN first of all; tested equal)."""
+    if numba_wanted() and width > 1:
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        out = np.empty((len(t) // width, 4, v.shape[1]))
+        _bin_extremes_kernel(t, v, int(width), out)
+        return out
+    return _bin_extremes_numpy(t, v, width)
+
+
+@njit(cache=True, signature="void(f8[::1], f8[:, ::1], i8, f8[:, :, ::1])")
+def _bin_extremes_kernel(t, v, width, out):
+    """:func:`_bin_extremes_numpy` in one pass: per bin and column the first minimum and the
+    first maximum (a NaN counts as both, as numpy's argmin/argmax take the first NaN)."""
+    for b in range(out.shape[0]):
+        first = b * width
+        for c in range(v.shape[1]):
+            lo = hi = first
+            lo_v = hi_v = v[first, c]
+            if not math.isnan(lo_v):
+                for k in range(first + 1, first + width):
+                    x = v[k, c]
+                    if math.isnan(x):
+                        lo = hi = k
+                        lo_v = hi_v = x
+                        break
+                    if x < lo_v:
+                        lo, lo_v = k, x
+                    if x > hi_v:
+                        hi, hi_v = k, x
+            out[b, 0, c] = t[lo]
+            out[b, 1, c] = lo_v
+            out[b, 2, c] = t[hi]
+            out[b, 3, c] = hi_v
+
+
+def _bin_extremes_numpy(t, v, width):
+    """The numpy twin of :func:`_bin_extremes_kernel`."""
     n_bins = len(t) // width
     tb = t[: n_bins * width].reshape(n_bins, width)
     vb = v[: n_bins * width].reshape(n_bins, width, -1)

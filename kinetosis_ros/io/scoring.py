@@ -14,6 +14,7 @@ changes nothing but speed and memory (tested).
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +25,7 @@ from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import sources as src
 from kinetosis_ros.io.bags import open_bag
 from kinetosis_ros.io.quality import QualityPolicy, StreamQuality, nominal_interval_ns
+from kinetosis_ros.io.read_ahead import read_ahead
 from kinetosis_ros.io.resample import GridAligner, UniformResampler
 from kinetosis_ros.models.validity import simulate_finite
 
@@ -136,29 +138,43 @@ class BagScorer:
     # ---- main loop ------------------------------------------------------------------------
     def run(self, progress=None) -> ScoreResult:
         """Score the bag; ``progress(messages, total)`` after each chunk (total from the
-        bag's index, 0 when it has none)."""
-        by_topic = {s.spec.topic: s for s in self.streams}
+        bag's index, 0 when it has none).  The reading side (:meth:`_grid_batches`) runs in a
+        worker thread beside the models where the bag allows it (MCAP): the same batches in
+        the same order, so the same bits."""
         total = sum(self.bag.topics[t].count for t in self.source.topics if t in self.bag.topics)
-        for batch in self.bag.batches(self.source.topics, self.options.chunk_size):
-            if progress is not None:
-                progress(len(batch), total)
-            for topic, stream in by_topic.items():
-                items = batch.of_topic(topic) if len(by_topic) > 1 else batch
-                if len(items):
-                    stream.pending.append(src.decode(self.bag, stream.spec, items))
-            self._advance()
-        if self.dt_ns is None:
-            self._start(force=True)  # short bag: fewer samples than the first-chunk minimum
-            self._advance()
+        grid = self._grid_batches
+        batches = read_ahead(grid) if self.bag.reads_in_any_thread else grid()
+        with contextlib.closing(batches):   # an error here stops the reader at once
+            for joined, messages in batches:
+                if progress is not None and messages:
+                    progress(messages, total)
+                if joined is not None and joined[0].size:
+                    self._score(*joined)
         if self.grid_samples == 0:
             raise InputError(f"{self.bag.path}: {self.source.label}: no samples to score "
                              "(empty topic, or the streams never overlap in time)")
         return ScoreResult(self._summary(), self._series_arrays(),
                            {k: e.result() for k, e in self.envelopes.items()})
 
+    def _grid_batches(self):
+        """The reading side: each batch of the bag decoded, checked, resampled onto the grid
+        and joined across streams; ``(joined or None, messages read)`` per batch."""
+        by_topic = {s.spec.topic: s for s in self.streams}
+        for batch in self.bag.batches(self.source.topics, self.options.chunk_size):
+            for topic, stream in by_topic.items():
+                items = batch.of_topic(topic) if len(by_topic) > 1 else batch
+                if len(items):
+                    stream.pending.append(src.decode(self.bag, stream.spec, items))
+            yield self._advance(), len(batch)
+        if self.dt_ns is None:
+            self._start(force=True)  # short bag: fewer samples than the first-chunk minimum
+            yield self._advance(), 0
+
     def _advance(self):
+        """Check and resample what the streams have pending; the joined grid samples (or
+        None while the grid is not fixed yet)."""
         if self.dt_ns is None and not self._start():
-            return
+            return None
         for index, stream in enumerate(self.streams):
             if stream.quality is None:
                 self._init_stream(stream)
@@ -172,9 +188,7 @@ class BagScorer:
                 k, grid_t, values = stream.resampler.push(t_ns[keep], batch.values[keep])
                 if k.size:
                     self.aligner.push(index, k, grid_t, values)
-        joined = self.aligner.pop()
-        if joined is not None and joined[0].size:
-            self._score(*joined)
+        return self.aligner.pop()
 
     def _start(self, force=False):
         """Fix the grid (dt from the primary stream's first batch) once enough data is there."""

@@ -29,6 +29,7 @@ import numpy as np
 
 from kinetosis_ros.contract import MODEL_NAMES
 from kinetosis_ros.errors import InputError
+from kinetosis_ros.models import filters
 from kinetosis_ros.models.frames import HeadInputs, body_from_head, omega_head_from_body_rates
 from kinetosis_ros.models.streaming import ChunkedSamples
 
@@ -220,6 +221,14 @@ DEFAULT_DERIVATIVE_WINDOW_S = 0.1
 DEFAULT_DERIVATIVE_POLYORDER = 2
 
 
+def _savgol_derivative_design(window, polyorder, dt_s):
+    """The causal Savitzky-Golay slope at the newest sample (``scipy.signal.savgol_coeffs``,
+    ``deriv=1, pos=window - 1, use="dot"``): for :func:`filters.design`."""
+    from scipy.signal import savgol_coeffs
+
+    return (savgol_coeffs(window, polyorder, deriv=1, delta=dt_s, pos=window - 1, use="dot"),)
+
+
 class GyroDerivative:
     """Causal Savitzky-Golay differentiator of the gyro: ``omega_dot`` for streamed IMU data.
 
@@ -244,16 +253,15 @@ class GyroDerivative:
 
     def __init__(self, dt_s, window_s=DEFAULT_DERIVATIVE_WINDOW_S,
                  polyorder=DEFAULT_DERIVATIVE_POLYORDER):
-        from scipy.signal import savgol_coeffs
-
         if not (np.isfinite(dt_s) and dt_s > 0):
             raise InputError(f"sample interval must be positive and finite, got {dt_s}")
         self.dt_s = float(dt_s)
         self.polyorder = int(polyorder)
         self.window = max(self.polyorder + 1, int(round(window_s / self.dt_s)) + 1)
-        # coefficients dotted with the window, oldest sample first
-        self.coefficients = savgol_coeffs(self.window, self.polyorder, deriv=1, delta=self.dt_s,
-                                          pos=self.window - 1, use="dot")
+        # coefficients dotted with the window, oldest sample first; kept by filters.design
+        # (importing scipy.signal for them cost ~2 s of a cabin score)
+        self.coefficients = filters.design("savgol_derivative", _savgol_derivative_design,
+                                           self.window, self.polyorder, self.dt_s)[0]
         self._history = None
 
     def __call__(self, omega_head):

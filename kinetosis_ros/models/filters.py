@@ -39,9 +39,7 @@ def design(name, compute, *args):
     """``compute(*args)`` (a tuple of float arrays), from the cache when it has been computed
     before with the same scipy: the same bits either way.  ``args`` must have a stable repr
     (floats, tuples, frozen dataclasses)."""
-    import scipy
-
-    key = f"{name}{args!r} scipy {scipy.__version__} source {_source_tag(compute)}"
+    key = f"{name}{args!r} scipy {_scipy_version()} source {_source_tag(compute)}"
     if key in _MEMORY:
         return _MEMORY[key]
     stored = _disk_entries().get(key)
@@ -52,6 +50,29 @@ def design(name, compute, *args):
         _store(key, [part.tolist() for part in value])
     _MEMORY[key] = value   # shared by every caller, as an lru_cache would: do not modify
     return value
+
+
+def _scipy_version():
+    """scipy's version, from the name of its installed ``.dist-info`` directory, without
+    importing scipy (~50 ms, more than reading a cached design); where that is not clear
+    (no or several of them), scipy's own ``__version__``."""
+    global _SCIPY_VERSION
+    if _SCIPY_VERSION is None:
+        import importlib.util
+
+        spec = importlib.util.find_spec("scipy")
+        site = Path(spec.origin).parent.parent if spec and spec.origin else None
+        found = sorted(site.glob("scipy-*.dist-info")) if site is not None else []
+        if len(found) == 1:
+            _SCIPY_VERSION = found[0].name[len("scipy-"):-len(".dist-info")]
+        else:
+            import scipy
+
+            _SCIPY_VERSION = scipy.__version__
+    return _SCIPY_VERSION
+
+
+_SCIPY_VERSION = None
 
 
 def _source_tag(compute):

@@ -25,6 +25,7 @@ what it would for functions decorated with ``numba.njit``.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.util
@@ -371,10 +372,11 @@ def build_aot(kernels=None, directory=None, progress=None):
             compiler.export(name, return_type(*args))(kernel.numba_function())
         if progress:
             progress("compiling and linking (pycc)")
-        compiler.compile()
+        with _releasing_the_gil():
+            compiler.compile()
         (library,) = [p.name for p in work.iterdir() if p.name.startswith(AOT_MODULE)]
         import numba
-        manifest = {"library": library, "source_key": source_key(),
+        manifest = {"library": library, "source_key": source_key(), "releases_gil": True,
                     "numba": numba.__version__, "numpy": np.__version__,
                     "kernels": {name: k.signature for name, k in kernels.items()}}
         (work / MANIFEST).write_text(json.dumps(manifest, indent=1), encoding="utf-8")
@@ -386,3 +388,24 @@ def build_aot(kernels=None, directory=None, progress=None):
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return directory
+
+
+@contextlib.contextmanager
+def _releasing_the_gil():
+    """pycc's functions release the GIL while they run, as ``nogil=True`` does for the JIT:
+    a reading thread and the models then use both cores.  (The kernels touch no Python
+    object; pycc has no option for it, so its compile flags are patched for the build.)"""
+    from numba.pycc import compiler as pycc_compiler
+
+    original = pycc_compiler.Flags
+
+    class ReleaseGilFlags(original):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.release_gil = True
+
+    pycc_compiler.Flags = ReleaseGilFlags
+    try:
+        yield
+    finally:
+        pycc_compiler.Flags = original
