@@ -257,3 +257,59 @@ def test_kernels_command_says_the_state_as_typed_json(aot_env, tmp_path):
                            text=True, timeout=120)
     assert empty.returncode == kernels_cli.NOT_BUILT
     assert json.loads(empty.stdout)["built"] is False
+
+
+@given(n=st.integers(0, 50), min_per_thread=st.integers(1, 20))
+@settings(max_examples=100, deadline=None)
+def test_batch_in_threads_runs_every_index_exactly_once(n, min_per_thread):
+    seen = np.zeros(n, int)
+
+    def run(lo, hi):
+        seen[lo:hi] += 1
+
+    jit.batch_in_threads(run, n, min_per_thread)
+    assert (seen == 1).all()
+
+
+@needs_numba
+@pytest.mark.parametrize("model", ["nonlinear", "in1"])
+def test_a_batch_on_threads_equals_numbas_parallel_kernel(aot_env, monkeypatch, model):
+    """A cabin's seats: the serial ahead-of-time kernel on one thread per core gives every
+    stream the bits of numba's parallel=True kernel (which it replaces when built)."""
+    if "KINETOSIS_CACHE_DIR" in aot_env:
+        monkeypatch.setenv("KINETOSIS_CACHE_DIR", aot_env["KINETOSIS_CACHE_DIR"])
+    else:
+        monkeypatch.delenv("KINETOSIS_CACHE_DIR", raising=False)
+    monkeypatch.delenv("KINETOSIS_NO_AOT", raising=False)
+    monkeypatch.delenv("KINETOSIS_NO_NUMBA", raising=False)
+    jit.forget_loaded()
+    from kinetosis_ros.models import svc_in1, svc_nonlinear
+
+    module = svc_nonlinear if model == "nonlinear" else svc_in1
+    serial = module._serial_kernel
+    monkeypatch.setitem(jit._KERNELS, serial.export_name, serial)
+    fresh = jit.Kernel(serial.py_func, serial.options, serial.signature)   # unresolved twin
+    monkeypatch.setattr(module, "_serial_kernel", fresh)
+    rng = np.random.default_rng(11)
+    u = np.ascontiguousarray(rng.normal(size=(5, 6000, 9 if model == "nonlinear" else 6)) * 0.3)
+    if model == "nonlinear":
+        params = svc_nonlinear.NonlinearSVC().params
+        x0 = np.zeros((5, 21))
+        threaded, x_threaded = module._integrate_numba(u, 0.01, 2, x0, params)
+        conflict = np.empty(u.shape[:2] + (3,))
+        x_ref = x0.copy()
+        module._parallel_kernel.dispatcher(u, 0.01, 2, x_ref, params.as_kernel_array(),
+                                           conflict)
+    else:
+        model_ = svc_in1.IN1SVC()
+        params, method = model_.params, 0
+        x0 = np.zeros((5, 21))
+        threaded, x_threaded = module._integrate_numba(u, 0.01, 2, x0, params, method)
+        conflict = np.empty(u.shape[:2] + (3,))
+        x_ref = x0.copy()
+        module._parallel_kernel.dispatcher(u, 0.01, 2, x_ref, params.as_kernel_array(),
+                                           method, conflict)
+    assert fresh.path == "aot"
+    np.testing.assert_array_equal(threaded, conflict)
+    np.testing.assert_array_equal(x_threaded, x_ref)
+    jit.forget_loaded()

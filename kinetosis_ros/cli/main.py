@@ -72,9 +72,19 @@ def _register(module_name, subparsers):
         register(subparsers)
 
 
+BLAS_ONE_THREAD = ("score",)
+"""Commands that run threads of their own (the scorer reads ahead, a cabin's streams run on
+every core): OpenBLAS's threads, which spin after each call, would compete with them (a
+12-seat score took twice the CPU and a second longer).  Set before numpy is imported; an
+``OPENBLAS_NUM_THREADS`` of the user's wins."""
+
+
 def main(argv=None):
     words = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(words[0] if words and not words[0].startswith("-") else None)
+    command = words[0] if words and not words[0].startswith("-") else None
+    if command in BLAS_ONE_THREAD and "numpy" not in sys.modules:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    parser = build_parser(command)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)

@@ -151,6 +151,12 @@ class Kernel:
         function.__doc__ = self.py_func.__doc__
         return function
 
+    def ahead_of_time(self):
+        """True when calls take the ahead-of-time function (resolves the kernel now)."""
+        if self._path == "not resolved yet":
+            self._call = self._resolve()
+        return self._path == "aot"
+
     def _first_call(self, *args):
         self._call = self._resolve()
         return self._call(*args)
@@ -171,6 +177,24 @@ class Kernel:
                 return compiled(*args)
             return self.dispatcher(*args)
         return call
+
+
+def batch_in_threads(run, n, min_per_thread=1):
+    """``run(lo, hi)`` over ``0..n`` split into one contiguous slice per core, in threads.
+
+    For a serial ahead-of-time kernel over a batch of independent streams: it releases the GIL,
+    so the slices run on all cores without importing numba for its ``parallel=True`` twin, and
+    every stream gets exactly the serial kernel's bits."""
+    workers = max(1, min(os.cpu_count() or 1, n // max(1, min_per_thread)))
+    if workers == 1:
+        run(0, n)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    bounds = np.linspace(0, n, workers + 1).round().astype(int).tolist()
+    with ThreadPoolExecutor(workers, thread_name_prefix="kinetosis-batch") as pool:
+        for done in [pool.submit(run, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]:
+            done.result()   # re-raises a slice's error here
 
 
 def aot_kernels():
