@@ -72,6 +72,20 @@ def aot_env(tmp_path_factory):
     return env
 
 
+@pytest.fixture
+def aot_in_process(aot_env, monkeypatch):
+    """This process looks for the ahead-of-time module of ``aot_env`` (and forgets it after)."""
+    if "KINETOSIS_CACHE_DIR" in aot_env:
+        monkeypatch.setenv("KINETOSIS_CACHE_DIR", aot_env["KINETOSIS_CACHE_DIR"])
+    else:
+        monkeypatch.delenv("KINETOSIS_CACHE_DIR", raising=False)
+    monkeypatch.delenv("KINETOSIS_NO_AOT", raising=False)
+    monkeypatch.delenv("KINETOSIS_NO_NUMBA", raising=False)
+    jit.forget_loaded()
+    yield
+    jit.forget_loaded()
+
+
 def _score(env, *args):
     run = subprocess.run([sys.executable, "-c", SCORE_AND_SAY_WHAT_WAS_IMPORTED, "score",
                           str(DEMO_BAG), "--json", *args], env=env, capture_output=True,
@@ -99,16 +113,9 @@ def test_ahead_of_time_scores_bit_for_bit_as_the_jit_and_without_numba(aot_env, 
 
 
 @needs_numba
-def test_arguments_pycc_would_misread_take_the_jit_path(aot_env, monkeypatch):
+def test_arguments_pycc_would_misread_take_the_jit_path(aot_in_process, monkeypatch):
     """Non-contiguous, other dtype, read-only output: the JIT's answer (or its error), never
     the pycc function reading the wrong bytes."""
-    if "KINETOSIS_CACHE_DIR" in aot_env:
-        monkeypatch.setenv("KINETOSIS_CACHE_DIR", aot_env["KINETOSIS_CACHE_DIR"])
-    else:
-        monkeypatch.delenv("KINETOSIS_CACHE_DIR", raising=False)
-    monkeypatch.delenv("KINETOSIS_NO_AOT", raising=False)
-    monkeypatch.delenv("KINETOSIS_NO_NUMBA", raising=False)
-    jit.forget_loaded()
     from kinetosis_ros.models import filters
 
     original = filters._sosfilt_kernel   # a fresh, unresolved twin; the registry keeps this one
@@ -139,7 +146,6 @@ def test_arguments_pycc_would_misread_take_the_jit_path(aot_env, monkeypatch):
     with pytest.raises(Exception):               # numba refuses to write a read-only array
         kernel(sos, contiguous.copy(), frozen)
     assert not jit.arguments_check(kernel.signature)((sos.astype(np.float32), contiguous, zi))
-    jit.forget_loaded()
 
 
 _CODES = ("b1", "u1", "i8", "f8")
@@ -273,16 +279,9 @@ def test_batch_in_threads_runs_every_index_exactly_once(n, min_per_thread):
 
 @needs_numba
 @pytest.mark.parametrize("model", ["nonlinear", "in1"])
-def test_a_batch_on_threads_equals_numbas_parallel_kernel(aot_env, monkeypatch, model):
+def test_a_batch_on_threads_equals_numbas_parallel_kernel(aot_in_process, monkeypatch, model):
     """A cabin's seats: the serial ahead-of-time kernel on one thread per core gives every
     stream the bits of numba's parallel=True kernel (which it replaces when built)."""
-    if "KINETOSIS_CACHE_DIR" in aot_env:
-        monkeypatch.setenv("KINETOSIS_CACHE_DIR", aot_env["KINETOSIS_CACHE_DIR"])
-    else:
-        monkeypatch.delenv("KINETOSIS_CACHE_DIR", raising=False)
-    monkeypatch.delenv("KINETOSIS_NO_AOT", raising=False)
-    monkeypatch.delenv("KINETOSIS_NO_NUMBA", raising=False)
-    jit.forget_loaded()
     from kinetosis_ros.models import svc_in1, svc_nonlinear
 
     module = svc_nonlinear if model == "nonlinear" else svc_in1
@@ -312,4 +311,3 @@ def test_a_batch_on_threads_equals_numbas_parallel_kernel(aot_env, monkeypatch, 
     assert fresh.path == "aot"
     np.testing.assert_array_equal(threaded, conflict)
     np.testing.assert_array_equal(x_threaded, x_ref)
-    jit.forget_loaded()
