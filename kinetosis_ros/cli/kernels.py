@@ -53,8 +53,8 @@ def state():
     kernels = kernel_modules()
     directory = jit.aot_directory()
     manifest = jit.aot_manifest()
-    built = manifest is not None and all(manifest["kernels"].get(n) == k.signature
-                                         for n, k in kernels.items())
+    built = manifest is not None and all(jit.aot_function(k) is not None
+                                         for k in kernels.values())
     return {
         "directory": None if directory is None else str(directory),
         "source_key": jit.source_key(),

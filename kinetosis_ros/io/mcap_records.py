@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from kinetosis_ros.errors import InputError
+from kinetosis_ros.io.read_ahead import put_unless_stopped, stop_worker
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
@@ -519,13 +520,7 @@ class ChunkPrefetch:
             self._put(None)
 
     def _put(self, item):
-        while not self._stop.is_set():
-            try:
-                self._queue.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
+        return put_unless_stopped(self._queue, item, self._stop)
 
     def take(self, pos):
         """The decompressed chunk at byte ``pos`` (raises its Damage), or None."""
@@ -542,13 +537,7 @@ class ChunkPrefetch:
 
     def close(self):
         """Stop the worker and wait for it (it holds views of the mapped file)."""
-        self._stop.set()
-        while self._thread.is_alive():
-            try:
-                self._queue.get(timeout=0.05)
-            except queue.Empty:
-                pass
-        self._thread.join()
+        stop_worker(self._thread, self._queue, self._stop)
         self._queue = None
 
 

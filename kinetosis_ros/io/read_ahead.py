@@ -33,32 +33,12 @@ def read_ahead(make_iterable, depth=2, name="kinetosis-read-ahead"):
                 raise value
             yield value
     finally:
-        stop.set()
-        while worker.is_alive():   # unblock a waiting put, then let it close its iterator
-            try:
-                items.get(timeout=0.05)
-            except queue.Empty:
-                pass
-        worker.join()
+        stop_worker(worker, items, stop)   # it closes its iterator in its own thread
 
 
-def _produce(make_iterable, items, stop):
-    iterator = None
-    try:
-        iterator = iter(make_iterable())
-        for item in iterator:
-            if not _put(items, (True, item), stop):
-                return
-        _put(items, _END, stop)
-    except BaseException as exc:  # noqa: BLE001 - handed over and raised by the consumer
-        _put(items, (False, exc), stop)
-    finally:
-        close = getattr(iterator, "close", None)
-        if close is not None:
-            close()
-
-
-def _put(items, entry, stop):
+def put_unless_stopped(items, entry, stop):
+    """Put ``entry`` into the bounded queue ``items``, waiting while it is full, unless
+    ``stop`` is set first; True when it was put."""
     while not stop.is_set():
         try:
             items.put(entry, timeout=0.1)
@@ -66,3 +46,32 @@ def _put(items, entry, stop):
         except queue.Full:
             continue
     return False
+
+
+def stop_worker(worker, items, stop):
+    """Set ``stop``, take what ``worker`` still puts into ``items`` (a waiting put returns)
+    and wait until it has finished."""
+    stop.set()
+    while worker.is_alive():
+        try:
+            items.get(timeout=0.05)
+        except queue.Empty:
+            pass
+    worker.join()
+
+
+def _produce(make_iterable, items, stop):
+    iterator = None
+    try:
+        iterator = iter(make_iterable())
+        for item in iterator:
+            if not put_unless_stopped(items, (True, item), stop):
+                return
+        put_unless_stopped(items, _END, stop)
+    except BaseException as exc:  # noqa: BLE001 - handed over and raised by the consumer
+        put_unless_stopped(items, (False, exc), stop)
+    finally:
+        close = getattr(iterator, "close", None)
+        if close is not None:
+            close()
+

@@ -33,9 +33,7 @@ import json
 import os
 import platform
 import re
-import shutil
 import sys
-import tempfile
 import types
 from pathlib import Path
 
@@ -195,6 +193,19 @@ def batch_in_threads(run, n, min_per_thread=1):
     with ThreadPoolExecutor(workers, thread_name_prefix="kinetosis-batch") as pool:
         for done in [pool.submit(run, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]:
             done.result()   # re-raises a slice's error here
+
+
+def run_streams(serial, parallel, call, n, worth_all_cores):
+    """Run a batch of ``n`` independent streams: ``call(kernel, lo, hi)`` runs ``kernel`` on
+    streams ``lo:hi``.  On one core when ``worth_all_cores`` is false; else on every core: the
+    serial ahead-of-time kernel in threads (:func:`batch_in_threads`) when it is built, numba's
+    ``parallel`` twin otherwise.  Every stream gets the same bits either way."""
+    if not worth_all_cores:
+        call(serial, 0, n)
+    elif serial.ahead_of_time():
+        batch_in_threads(lambda lo, hi: call(serial, lo, hi), n)
+    else:
+        call(parallel, 0, n)
 
 
 def aot_kernels():
@@ -374,6 +385,9 @@ def build_aot(kernels=None, directory=None, progress=None):
     """Compile ``kernels`` (default: :func:`aot_kernels`) into the ahead-of-time module in
     ``directory`` (default: :func:`aot_directory`), atomically: a directory is complete or
     absent.  Returns the directory.  Needs numba and a C compiler; takes about a minute."""
+    import shutil
+    import tempfile
+
     from numba.core import sigutils
     from numba.pycc import CC
 

@@ -55,8 +55,8 @@ from kinetosis_ros.models.canals import adapted_canal_states, canal_rate, intern
 from kinetosis_ros.models.frames import HeadInputs, specific_force_head
 from kinetosis_ros.models.parameters import IN1Params
 from kinetosis_ros.models.severity import LagState, severity_score
-from kinetosis_ros.models.jit import (batch_in_threads, njit as _njit, numba_installed,
-                                      numba_wanted, prange as _prange)
+from kinetosis_ros.models.jit import (njit as _njit, numba_installed, numba_wanted,
+                                      prange as _prange, run_streams)
 from kinetosis_ros.models.svc_nonlinear import check_dt
 
 N_STATES = 21
@@ -318,13 +318,10 @@ def _integrate_numba(u, dt, n_sub, x, params, method):
     x = np.ascontiguousarray(x, dtype=np.float64).copy()
     u = np.ascontiguousarray(u, dtype=np.float64)
     p, dt, n_sub, method = params.as_kernel_array(), float(dt), int(n_sub), int(method)
-    if not (u.shape[0] > 1 and u.shape[0] * u.shape[1] > PARALLEL_MIN_WORK):
-        _serial_kernel(u, dt, n_sub, x, p, method, conflict)
-    elif _serial_kernel.ahead_of_time():   # all cores without numba (the same bits)
-        batch_in_threads(lambda lo, hi: _serial_kernel(u[lo:hi], dt, n_sub, x[lo:hi], p,
-                                                       method, conflict[lo:hi]), u.shape[0])
-    else:
-        _parallel_kernel(u, dt, n_sub, x, p, method, conflict)
+    run_streams(_serial_kernel, _parallel_kernel,
+                lambda kernel, lo, hi: kernel(u[lo:hi], dt, n_sub, x[lo:hi], p, method,
+                                              conflict[lo:hi]),
+                u.shape[0], u.shape[0] > 1 and u.shape[0] * u.shape[1] > PARALLEL_MIN_WORK)
     return conflict, x
 
 

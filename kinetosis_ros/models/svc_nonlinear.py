@@ -37,8 +37,7 @@ import numpy as np
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.canals import adapted_canal_states, canal_rate, internal_canal_rate
 from kinetosis_ros.models.frames import HeadInputs
-from kinetosis_ros.models.jit import (batch_in_threads, njit, numba_installed, numba_wanted,
-                                      prange)
+from kinetosis_ros.models.jit import njit, numba_installed, numba_wanted, prange, run_streams
 from kinetosis_ros.models.parameters import SVCParams
 from kinetosis_ros.models.severity import LagState, severity_score
 
@@ -265,13 +264,9 @@ def _integrate_numba(u, dt, n_sub, x, params):
     x = np.ascontiguousarray(x, dtype=np.float64).copy()
     u = np.ascontiguousarray(u, dtype=np.float64)
     p, dt, n_sub = params.as_kernel_array(), float(dt), int(n_sub)
-    if not (u.shape[0] > 1 and u.shape[0] * u.shape[1] > 20000):
-        serial(u, dt, n_sub, x, p, conflict)
-    elif serial.ahead_of_time():   # all cores without numba (the same bits)
-        batch_in_threads(lambda lo, hi: serial(u[lo:hi], dt, n_sub, x[lo:hi], p,
-                                               conflict[lo:hi]), u.shape[0])
-    else:
-        parallel(u, dt, n_sub, x, p, conflict)
+    run_streams(serial, parallel,
+                lambda kernel, lo, hi: kernel(u[lo:hi], dt, n_sub, x[lo:hi], p, conflict[lo:hi]),
+                u.shape[0], u.shape[0] > 1 and u.shape[0] * u.shape[1] > 20000)
     return conflict, x
 
 
