@@ -12,6 +12,7 @@ from kinetosis_ros.errors import InputError
 from kinetosis_ros.io.cabin import load_cabin
 from kinetosis_ros.models import frames
 from kinetosis_ros.models.cabin import Cabin, CabinStream, GyroDerivative, Seat, seat_inputs
+from kinetosis_ros.models.jit import numba_wanted
 from kinetosis_ros.models.svc_in1 import IN1SVC
 from kinetosis_ros.models.svc_linear import LinearSVC
 from kinetosis_ros.models.svc_nonlinear import NonlinearSVC
@@ -275,6 +276,24 @@ def test_lever_arm_matrix_form_equals_the_cross_products():
     expected = (np.cross(w_dot[:, None], r[None, :, None]) +
                 np.cross(w[:, None], np.cross(w[:, None], r[None, :, None])))
     np.testing.assert_allclose(lever_arm_specific_force(w, w_dot, r), expected, rtol=0, atol=1e-13)
+
+
+@pytest.mark.skipif(not numba_wanted(), reason="numba is not installed: only the numpy path runs")
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 40), st.integers(1, 13), st.integers(0, 2**32 - 1))
+def test_compiled_seat_specific_force_equals_the_numpy_path(T, P, seed):
+    """The compiled seat kinematics (cross products per point) against the matrix form; a seat
+    at the reference gets the reference's specific force bit for bit."""
+    from kinetosis_ros.models.cabin import _seat_specific_force, lever_arm_specific_force
+
+    rng = np.random.default_rng(seed)
+    a, w, w_dot = (rng.normal(size=(T, 3)) * s for s in (3.0, 0.5, 2.0))
+    r = rng.normal(size=(P, 3)) * 2.0
+    r[0] = 0.0
+    compiled = _seat_specific_force(a, w, w_dot, r)
+    numpy_path = a[None] + lever_arm_specific_force(w, w_dot, r)
+    np.testing.assert_allclose(compiled, numpy_path, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(compiled[0], a)
 
 
 def test_live_cabin_in_any_chunks_equals_the_whole_stream():

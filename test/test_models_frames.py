@@ -1,6 +1,9 @@
 """Frames and the two input paths (SPEC §1)."""
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models import frames
@@ -268,3 +271,29 @@ def test_scalar_specific_force_from_accel_equals_array_version():
                                ref, atol=1e-12)
     level = frames.specific_force_flu_from_accel_scalar([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
     np.testing.assert_allclose(level, [0.0, 0.0, 9.81])   # REP-145: +g up at rest
+
+
+@settings(max_examples=60, deadline=None)
+@given(hnp.arrays(np.float64, hnp.array_shapes(min_dims=1, max_dims=3, max_side=7).map(
+    lambda shape: shape + (3,)), elements=st.floats(allow_nan=True, allow_infinity=True)))
+def test_norm3_is_numpys_vector_norm_bit_for_bit(v):
+    """``frames.norm3`` replaces ``np.linalg.norm(v, axis=-1)`` on the scoring path: the same
+    bits for any values (NaN, inf, overflow, -0.0), contiguous or a strided view."""
+    with np.errstate(all="ignore"):
+        np.testing.assert_array_equal(frames.norm3(v), np.linalg.norm(v, axis=-1))
+        np.testing.assert_array_equal(frames.norm3(v[..., ::-1, :]),
+                                      np.linalg.norm(v[..., ::-1, :], axis=-1))
+
+
+def test_check_finite_finds_a_bad_sample_behind_a_broadcast_view():
+    """A broadcast field is checked once (its distinct elements), and a bad value in it is
+    still reported with its first index."""
+    good = np.zeros((4, 6, 3))
+    shared = np.zeros((6, 3))
+    shared[2, 1] = np.nan
+    view = np.broadcast_to(shared, (4, 6, 3))
+    inputs = frames.HeadInputs(good, view, good, good, good)
+    with pytest.raises(InputError, match=r"omega_head has 4 non-finite sample\(s\); first at index \(0, 2\)"):
+        inputs.check_finite()
+    frames.HeadInputs(good, np.broadcast_to(np.zeros((6, 3)), (4, 6, 3)), good, good,
+                      good).check_finite()

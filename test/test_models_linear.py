@@ -21,7 +21,9 @@ def test_numerical_jacobian_equals_analytic_eq14_eq15(params):
 def test_every_entry_of_G_MS_equals_spec_closed_form():
     G_ss = svc_linear.conflict_transfer_matrix()
     G_cf = svc_linear.conflict_transfer_closed_form()
-    np.testing.assert_allclose(G_ss(1j * W), G_cf(1j * W), rtol=1e-9, atol=1e-12)
+    # rtol: the state-space side is a complex solve per frequency; its last digits depend on the
+    # BLAS/LAPACK build (6.6e-9 relative on an AMD EPYC, within 1e-9 on an Intel Xeon)
+    np.testing.assert_allclose(G_ss(1j * W), G_cf(1j * W), rtol=2e-8, atol=1e-12)
 
 
 def test_angular_rate_and_yaw_columns_of_G_MS_are_zero():

@@ -40,6 +40,27 @@ def test_compiled_kernel_equals_numpy_equations():
     np.testing.assert_allclose(fast.state.x, reference.state.x, rtol=1e-10, atol=1e-10)
 
 
+@pytest.mark.parametrize("continuing", [False, True], ids=["first chunk", "continuing"])
+def test_stacked_inputs_compiled_fill_equals_numpy(monkeypatch, continuing):
+    """The model's input layout [a, omega, gravity] (with the last sample first when a stream
+    continues) filled by the compiled kernel equals numpy's strided copy, broadcast views too."""
+    from kinetosis_ros.models import svc_nonlinear
+
+    if not svc_nonlinear.numba_wanted():
+        pytest.skip("numba is not installed: only the numpy path runs")
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(5, 40, 3))
+    shared = [np.broadcast_to(rng.normal(size=(40, 3)), (5, 40, 3)) for _ in range(3)]
+    inputs = HeadInputs(a, *shared, a)
+    before = rng.normal(size=(5, 9)) if continuing else None
+    compiled = svc_nonlinear._stack_inputs(inputs, before)
+    monkeypatch.setattr(svc_nonlinear, "numba_wanted", lambda: False)
+    numpy_path = svc_nonlinear._stack_inputs(inputs, before)
+    np.testing.assert_array_equal(compiled, numpy_path)
+    assert compiled.shape == (5, 40 + continuing, 9)
+    np.testing.assert_array_equal(compiled[:, int(continuing):, 3:6], shared[0])
+
+
 def test_rk4_agrees_with_adaptive_reference_solver():
     # Independent integrator: scipy's DOP853 at tight tolerance on the same equations.
     from scipy.integrate import solve_ivp

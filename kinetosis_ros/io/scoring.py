@@ -25,8 +25,10 @@ from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import sources as src
 from kinetosis_ros.io.bags import open_bag
 from kinetosis_ros.io.quality import QualityPolicy, StreamQuality, nominal_interval_ns
+from kinetosis_ros.io.envelope import Envelope, EnvelopeBuilder
 from kinetosis_ros.io.read_ahead import read_ahead
 from kinetosis_ros.io.resample import GridAligner, UniformResampler
+from kinetosis_ros.models.frames import norm3
 from kinetosis_ros.models.validity import simulate_finite
 
 
@@ -153,8 +155,7 @@ class BagScorer:
         if self.grid_samples == 0:
             raise InputError(f"{self.bag.path}: {self.source.label}: no samples to score "
                              "(empty topic, or the streams never overlap in time)")
-        return ScoreResult(self._summary(), self._series_arrays(),
-                           {k: e.result() for k, e in self.envelopes.items()})
+        return ScoreResult(self._summary(), self._series_arrays(), self._envelope_results())
 
     def _grid_batches(self):
         """The reading side: each batch of the bag decoded, checked, resampled onto the grid
@@ -306,8 +307,8 @@ class BagScorer:
             self.fmss_final[name] = float(res.score[-1])
             self.conflict_final[name] = res.conflict_head[-1].copy()
             self.conflict_sq[name] += np.sum(res.conflict_head ** 2, axis=0)
-            self.conflict_max_norm[name] = max(self.conflict_max_norm[name], float(
-                np.max(np.linalg.norm(res.conflict_head, axis=-1))))
+            self.conflict_max_norm[name] = max(self.conflict_max_norm[name],
+                                               float(np.max(norm3(res.conflict_head))))
         for sink in self.sinks:
             sink.write(t_ns, fmss, conflict)
         t_s = (t_ns - self.t0_ns) / NS_PER_S
@@ -330,9 +331,8 @@ class BagScorer:
             reference = cabin.imu_position_m if self.source.kind == "imu" else (0.0, 0.0, 0.0)
             # every model the single point runs, the seats as one batch each (IN1 too)
             self.cabin = CabinStream(cabin, reference, dt, _make_models(tuple(self.models)))
-        for name, res in self.cabin.update(inputs).items():
-            for seat, score in zip(self.options.cabin.seats, res.score):
-                self._envelope(f"seats_{name}/{seat.name}", t_s, score)
+        for name, res in self.cabin.update(inputs).items():   # a column per seat
+            self._envelope(f"seats_{name}", t_s, res.score.T)
 
     def _count_guard(self, name, guard, t_ns):
         counts = self.guard[name]
@@ -343,11 +343,24 @@ class BagScorer:
             counts["first_t_s"] = (int(t_ns[min(at, len(t_ns) - 1)]) - self.t0_ns) / NS_PER_S
 
     def _envelope(self, key, t_s, values):
-        from kinetosis_ros.io.envelope import EnvelopeBuilder
 
         if key not in self.envelopes:
             self.envelopes[key] = EnvelopeBuilder(self.options.display_bins)
         self.envelopes[key].push(t_s, values)
+
+    def _envelope_results(self):
+        """Series key -> Envelope; the seats' envelope (one column per seat, built as one)
+        becomes one series per seat, ``seats_<model>/<seat>``."""
+        results = {}
+        for key, builder in self.envelopes.items():
+            envelope = builder.result()
+            if not key.startswith("seats_"):
+                results[key] = envelope
+                continue
+            for i, seat in enumerate(self.options.cabin.seats):
+                results[f"{key}/{seat.name}"] = Envelope(envelope.t_s[i:i + 1],
+                                                         envelope.values[i:i + 1], envelope.samples)
+        return results
 
     def _bound_series(self):
         """Keep the plot/JSON series at most ``MAX_SERIES_POINTS`` long: memory stays flat

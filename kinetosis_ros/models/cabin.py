@@ -31,6 +31,7 @@ from kinetosis_ros.contract import MODEL_NAMES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models import filters
 from kinetosis_ros.models.frames import HeadInputs, body_from_head, omega_head_from_body_rates
+from kinetosis_ros.models.jit import njit, numba_wanted
 from kinetosis_ros.models.streaming import ChunkedSamples
 
 SEAT_NAME_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -174,6 +175,36 @@ def lever_arm_specific_force(omega_head, omega_dot_head, r_rel_m):
     return np.moveaxis(np.tensordot(r, K, axes=([1], [K.ndim - 1])), 0, -3)  # (P,...,T,3) -> (...,P,T,3)
 
 
+def _seat_specific_force(a_head, omega_head, omega_dot_head, r):
+    """``a_head + lever_arm_specific_force(...)`` at every point, (..., P, T, 3): compiled for
+    one stream (:func:`_seat_specific_force_kernel`, tested equal), numpy otherwise."""
+    a = np.asarray(a_head, dtype=float)
+    if numba_wanted() and a.ndim == 2:
+        out = np.empty((r.shape[0],) + a.shape)
+        _seat_specific_force_kernel(np.ascontiguousarray(a), np.ascontiguousarray(omega_head),
+                                    np.ascontiguousarray(omega_dot_head),
+                                    np.ascontiguousarray(r), out)
+        return out
+    return a[..., None, :, :] + lever_arm_specific_force(omega_head, omega_dot_head, r)
+
+
+@njit(cache=True, signature="void(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1])")
+def _seat_specific_force_kernel(a, w, w_dot, r, out):
+    """``out[p, t] = a[t] + w_dot[t] x r[p] + w[t] x (w[t] x r[p])`` in one pass (numpy builds
+    3x3 matrices per sample for the same sum).  A point at the reference gets ``a`` exactly."""
+    for t in range(a.shape[0]):
+        w0, w1, w2 = w[t, 0], w[t, 1], w[t, 2]
+        d0, d1, d2 = w_dot[t, 0], w_dot[t, 1], w_dot[t, 2]
+        for p in range(r.shape[0]):
+            r0, r1, r2 = r[p, 0], r[p, 1], r[p, 2]
+            c0 = w1 * r2 - w2 * r1   # w x r
+            c1 = w2 * r0 - w0 * r2
+            c2 = w0 * r1 - w1 * r0
+            out[p, t, 0] = a[t, 0] + ((d1 * r2 - d2 * r1) + (w1 * c2 - w2 * c1))
+            out[p, t, 1] = a[t, 1] + ((d2 * r0 - d0 * r2) + (w2 * c0 - w0 * c2))
+            out[p, t, 2] = a[t, 2] + ((d0 * r1 - d1 * r0) + (w0 * c1 - w1 * c0))
+
+
 def _skew(v):
     """Cross-product matrices [v]x (..., 3, 3) of vectors (..., 3): [v]x u = v x u."""
     x, y, z = np.moveaxis(v, -1, 0)
@@ -194,8 +225,7 @@ def seat_inputs(inputs: HeadInputs, omega_dot_head, r_rel_m) -> HeadInputs:
                          f"{inputs.omega_head.shape}")
     r = np.asarray(r_rel_m, dtype=float).reshape(-1, 3)
     P = r.shape[0]
-    a_head = inputs.a_head[..., None, :, :] + lever_arm_specific_force(
-        inputs.omega_head, omega_dot, r)
+    a_head = _seat_specific_force(inputs.a_head, inputs.omega_head, omega_dot, r)
 
     def shared(value):
         value = np.asarray(value, dtype=float)[..., None, :, :]
@@ -330,7 +360,8 @@ class CabinStream:
             self.state[name] = res.state
             self.score_final[name] = res.score[..., -1].copy()
             self.score_max[name] = np.maximum(self.score_max[name], np.max(res.score, axis=-1))
-            self.conflict_sq[name] += np.sum(np.sum(res.conflict_head ** 2, axis=-1), axis=-1)
+            c = res.conflict_head
+            self.conflict_sq[name] += np.sum(c * c, axis=-2).sum(axis=-1)
             results[name] = res
         self.samples += inputs.n_samples
         return results

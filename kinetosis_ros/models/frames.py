@@ -89,6 +89,8 @@ class HeadInputs:
         """Raise InputError naming the first field and sample that is NaN or infinite."""
         for name in _FIELDS:
             value = getattr(self, name)
+            if np.isfinite(_distinct_elements(value)).all():
+                continue
             bad = ~np.isfinite(value)
             if bad.any():
                 sample = np.argwhere(bad.any(axis=-1))[0]
@@ -99,6 +101,24 @@ class HeadInputs:
 
 
 _FIELDS = ("a_head", "omega_head", "gravity_head", "euler_body", "a_body")
+
+
+def _distinct_elements(value):
+    """``value`` without the axes it is broadcast along (stride 0): the same elements once
+    (a cabin's seats share their rates and gravity: checking them once per seat was waste)."""
+    value = np.asarray(value)
+    if 0 not in value.strides:
+        return value
+    return value[tuple(slice(0, 1) if stride == 0 else slice(None) for stride in value.strides)]
+
+
+def norm3(v):
+    """Euclidean norm over the last axis of (..., 3) vectors: ``np.linalg.norm(v, axis=-1)``
+    bit for bit (its ``add.reduce`` sums ``x0^2 + x1^2`` then ``+ x2^2``, as here), without
+    the reduction loop over a length-3 axis that costs it ~3x (a cabin's seats feel it)."""
+    v = np.asarray(v, dtype=float)
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.sqrt(x * x + y * y + z * z)
 
 
 def head_from_body(vector_frd):

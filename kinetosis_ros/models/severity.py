@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinetosis_ros.models import filters
+from kinetosis_ros.models.frames import norm3
 from kinetosis_ros.models.parameters import SeverityParams
 
 
@@ -47,7 +48,7 @@ def severity_score(conflict_head, dt_s, params=None, state=None):
 
     Returns ``(score (..., T), LagState)``; see :func:`severity_from_norm`.
     """
-    return severity_from_norm(np.linalg.norm(np.asarray(conflict_head, dtype=float), axis=-1),
+    return severity_from_norm(norm3(conflict_head),
                               dt_s, params, state)
 
 

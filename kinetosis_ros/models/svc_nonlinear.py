@@ -337,7 +337,7 @@ class NonlinearSVC:
 
     def initial_state(self, first_inputs):
         """State adapted to the first sample of ``first_inputs`` (HeadInputs, (..., T>=1, 3))."""
-        u0 = _stack_inputs(first_inputs)[..., 0, :]
+        u0 = _stack_inputs(first_inputs.take(0))[..., 0, :]
         x0 = equilibrium_state(u0[..., 0:3], u0[..., 3:6], u0[..., 6:9], self.params)
         lag = LagState(np.zeros(u0.shape[:-1] + (2,)))
         return SVCState(x=x0, last_input=u0, lag=lag)
@@ -362,15 +362,14 @@ class NonlinearSVC:
             raise InputError(f"inputs must be HeadInputs, got {type(inputs).__name__}")
         dt = check_dt(dt)
         inputs.check_finite()
-        u = _stack_inputs(inputs)
-        batch = u.shape[:-2]
+        batch = inputs.batch_shape
         first_call = state is None
         if first_call:
             state = self.initial_state(inputs)
         elif state.x.shape[:-1] != batch:
             raise InputError(f"state batch shape {state.x.shape[:-1]} does not match inputs {batch}")
-        # Continuing a stream: prepend the last sample so the hold bridges the chunks.
-        u_run = u if first_call else np.concatenate([state.last_input[..., None, :], u], axis=-2)
+        # Continuing a stream: the last sample goes first so the hold bridges the chunks.
+        u_run = _stack_inputs(inputs, None if first_call else state.last_input)
         n_sub = max(1, math.ceil(dt / self.max_step_s - 1e-9))
         flat_u = u_run.reshape((-1,) + u_run.shape[-2:])
         flat_x = state.x.reshape(-1, N_STATES)
@@ -380,14 +379,40 @@ class NonlinearSVC:
             conflict = conflict[:, 1:]
         conflict = conflict.reshape(batch + conflict.shape[-2:])
         fmss, lag = severity_score(conflict, dt, self.params.severity, state.lag)
-        new_state = SVCState(x=x_end.reshape(batch + (N_STATES,)), last_input=u[..., -1, :], lag=lag)
+        new_state = SVCState(x=x_end.reshape(batch + (N_STATES,)), last_input=u_run[..., -1, :].copy(),
+                             lag=lag)
         return SVCResult(conflict_head=conflict, fmss=fmss, state=new_state)
 
 
-def _stack_inputs(inputs):
-    """(..., T, 9) array [a_head, omega_head, gravity_head]: the kernel's input layout."""
-    return np.concatenate(
-        [np.asarray(inputs.a_head, float), np.asarray(inputs.omega_head, float),
-         np.asarray(inputs.gravity_head, float)],
-        axis=-1,
-    )
+def _stack_inputs(inputs, before=None):
+    """(..., T, 9) array [a_head, omega_head, gravity_head]: the kernel's input layout; with
+    ``before`` (..., 9), that sample first: (..., 1 + T, 9).  One C-ordered array filled in
+    place (stacking, then prepending, copied a cabin's seat batch twice)."""
+    fields = [np.asarray(v, dtype=float) for v in (inputs.a_head, inputs.omega_head,
+                                                   inputs.gravity_head)]
+    shape = fields[0].shape
+    start = 0 if before is None else 1
+    u = np.empty(shape[:-2] + (start + shape[-2], 9))
+    if before is not None:
+        u[..., 0, :] = before
+    if numba_wanted():   # numpy copies 3-wide strided rows at ~4 ns a number
+        rows = (-1,) + shape[-2:]
+        _fill_inputs_kernel(*(np.reshape(v, rows) for v in fields), start,
+                            u.reshape((-1,) + u.shape[-2:]))
+        return u
+    for k, value in enumerate(fields):
+        u[..., start:, 3 * k:3 * k + 3] = value
+    return u
+
+
+@njit(cache=True, signature="void(f8[:, :, :], f8[:, :, :], f8[:, :, :], i8, f8[:, :, ::1])",
+      readonly=(0, 1, 2))
+def _fill_inputs_kernel(a, w, g, start, u):
+    """``u[b, start + t] = [a, w, g][b, t]`` for :func:`_stack_inputs` (any strides: the seats'
+    shared rates and gravity are broadcast views)."""
+    for b in range(u.shape[0]):
+        for t in range(a.shape[1]):
+            for k in range(3):
+                u[b, start + t, k] = a[b, t, k]
+                u[b, start + t, 3 + k] = w[b, t, k]
+                u[b, start + t, 6 + k] = g[b, t, k]
