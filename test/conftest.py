@@ -64,7 +64,7 @@ PARALLEL_FILES = {
     "test_flight_cabin_study.py", "test_flight_cli.py", "test_flight_comparison.py",
     "test_flight_decoupling.py", "test_flight_plant.py", "test_flight_sampled.py",
     "test_flight_study.py", "test_flight_sweep.py", "test_flight_synthesis.py",
-    "test_flight_turbulence.py", "test_io_envelope.py", "test_io_foxglove_layout.py",
+    "test_flight_turbulence.py", "test_io_bag_metadata.py", "test_io_envelope.py", "test_io_foxglove_layout.py",
     "test_io_importers.py", "test_io_imu_batch.py", "test_io_mcap_batch.py",
     "test_io_mcap_prefetch.py", "test_io_read_ahead.py", "test_io_resample.py",
     "test_models_bos_bles.py", "test_models_cabin.py", "test_models_cli.py",

@@ -78,3 +78,37 @@ class _nothing:
 
     def __exit__(self, *exc):
         return False
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_a_bag_scored_in_one_thread_gives_the_same_bits(tmp_path, compression):
+    """``ScoreOptions(threads=False)`` (what a fleet's workers use): no reading or prefetch
+    thread runs, and the whole result is the threaded one's, bit for bit."""
+    import dataclasses
+    import json
+
+    from kinetosis_ros.io.scoring import ScoreOptions, score_bag
+    from kinetosis_ros.io.synthetic import SineMotion, rewrite_mcap, write_imu_bag
+
+    bag = tmp_path / "flight"
+    write_imu_bag(bag, 120, 100.0, SineMotion(pitch_amp_rad=0.08), chunk=2000)
+    if compression == "zstd":
+        (source,) = sorted(bag.glob("*.mcap"))
+        rewrite_mcap(source, tmp_path / "flight.mcap", "zstd", chunk_size=64 * 1024,
+                     library="test")
+        bag = tmp_path / "flight.mcap"
+    names = {"kinetosis-read-ahead", "mcap-chunk-prefetch"}
+    seen = []
+
+    def progress(messages, total):
+        seen.append({t.name for t in threading.enumerate()} & names)
+
+    options = ScoreOptions(chunk_size=1000)
+    threaded = score_bag(bag, options, progress=progress)
+    assert any(seen), "the threaded score ran no reading thread"
+    seen.clear()
+    alone = score_bag(bag, dataclasses.replace(options, threads=False), progress=progress)
+    assert seen and not any(seen), f"threads ran: {seen}"
+    assert json.dumps(alone.summary, sort_keys=True) == json.dumps(threaded.summary, sort_keys=True)
+    for key, series in threaded.series.items():
+        assert (series == alone.series[key]).all(), key

@@ -9,6 +9,7 @@ model had to restart after a non-finite output -- labelled so in every output (J
 """
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -318,6 +319,9 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
 
     bags = [str(b) for b in bags]
     order = largest_first(bags)
+    # Several workers fill the cores: a bag's own reading threads would only add hand-offs
+    # (CPU time) there.  One worker, or one bag, keeps them.
+    several = dataclasses.replace(options, threads=False)
     if scheduler:
         try:
             from dask.distributed import Client
@@ -330,7 +334,7 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         with client:
             # Earlier submissions run first (higher priority): the largest bags lead.
-            futures = [client.submit(summary_row, bags[i], options=options, pure=False,
+            futures = [client.submit(summary_row, bags[i], options=several, pure=False,
                                      priority=len(order) - rank)
                        for rank, i in enumerate(order)]
             return _in_input_order(order, client.gather(futures))
@@ -347,7 +351,7 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
 
     with ProcessPoolExecutor(max_workers=min(jobs, len(bags))) as pool:
         rows = list(progress(pool.map(summary_row, [bags[i] for i in order],
-                                      [options] * len(bags)), total=len(bags), desc="bags"))
+                                      [several] * len(bags)), total=len(bags), desc="bags"))
     return _in_input_order(order, rows)
 
 

@@ -15,8 +15,7 @@ Messages are always streamed in chunks of raw (serialised) bytes; a whole bag is
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
+import re
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,7 +124,7 @@ class BagReader:
         if chunk:
             yield chunk
 
-    def batches(self, topics, chunk_size):
+    def batches(self, topics, chunk_size, threads=True):
         """:class:`~kinetosis_ros.io.mcap_batch.MessageBatch` of ``chunk_size`` messages of the
         given topics (the last one shorter), in file order: the same messages in the same
         groups as :meth:`chunks`, without a Python object per message where the backend reads
@@ -136,7 +135,7 @@ class BagReader:
         self._check_topics(topics)
         batched = getattr(self._backend, "message_batches", None)
         if batched is not None:
-            yield from rebatch(batched(topics), chunk_size)
+            yield from rebatch(batched(topics, threads), chunk_size)
             return
         for chunk in self.chunks(topics, chunk_size):
             yield MessageBatch.from_messages(chunk, topics)
@@ -199,7 +198,7 @@ class _McapBackend:
         return {c.topic: TopicInfo(c.topic, scan.msgtype(c) or "?", counts.get(c.topic, 0))
                 for scan in self.scans for c in scan.channels.values()}
 
-    def message_batches(self, topics):
+    def message_batches(self, topics, threads=True):
         """:class:`~kinetosis_ros.io.mcap_batch.MessageBatch` es of ``topics`` (all when None)
         in file order, one per MCAP chunk; ``batch.topics`` are topic names (``topics`` in
         their order when given)."""
@@ -208,7 +207,7 @@ class _McapBackend:
         wanted = None if topics is None else set(topics)
         read = {}
         for scan in self.scans:
-            for batch in scan.batches(wanted):
+            for batch in scan.batches(wanted, prefetch=threads):
                 channel_topics = [c.topic for c in batch.topics]
                 if names is None:
                     batch.topics = tuple(channel_topics)
@@ -278,8 +277,6 @@ def _labels_in_metadata_yaml(text):
 
 
 def _natural_key(path):
-    import re
-
     return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.name)]
 
 
@@ -394,14 +391,61 @@ def _summary_bag(path, open_path, mcaps, typestore, labels):
 
 
 def _is_mcap_metadata(directory):
+    try:
+        text = (directory / "metadata.yaml").read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return False
+    plain = _plain_info_scalars(text, ("storage_identifier", "compression_mode"))
+    if plain is not None:
+        return plain["storage_identifier"] == "mcap" and not plain["compression_mode"]
     import yaml
 
     try:
-        doc = yaml.safe_load((directory / "metadata.yaml").read_text(encoding="utf-8"))
+        doc = yaml.safe_load(text)
         info = doc["rosbag2_bagfile_information"]
         return info.get("storage_identifier") == "mcap" and not info.get("compression_mode")
     except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError, AttributeError):
         return False
+
+
+_INFO_KEY = "rosbag2_bagfile_information:"
+_PLAIN_VALUE = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+_NEXT_KEY = re.compile(r"  [A-Za-z_]")
+_YAML_WORDS = {"null", "true", "false", "yes", "no", "on", "off", "y", "n"}
+"""Plain words YAML (PyYAML: 1.1) reads as null or a boolean, not as a string."""
+
+
+def _plain_info_scalars(text, keys):
+    """``{key: value}`` of plain one-line entries of rosbag2's metadata (``  key: value`` right
+    under ``rosbag2_bagfile_information:``, the form rosbag2, rosbags and our recorder write),
+    or None when the text is not that simple (then the caller parses the YAML: importing
+    PyYAML and parsing cost ~40 ms of a 0.6 s score).  Each key must occur exactly once; its
+    value be empty, an empty quoted string or a plain word YAML reads as a string, and the
+    next line another key of the mapping; nothing may sit at the top level beside the one
+    mapping, and no anchors, aliases, tags or tabs.  (A metadata.yaml that is not YAML at all
+    elsewhere still gets its two plain keys read: the MCAP files are then read as MCAP.)"""
+    lines = text.splitlines()
+    body = [line for line in lines if line.strip() and not line.lstrip().startswith("#")]
+    if not body or body[0] != _INFO_KEY or any(not line.startswith(" ") for line in body[1:]):
+        return None
+    if any(char in text for char in "\t&*!"):
+        return None
+    found = {}
+    for key in keys:
+        prefix = f"  {key}:"
+        hits = [i for i, line in enumerate(body) if line.startswith(prefix)]
+        if len(hits) != 1:
+            return None
+        value, after = body[hits[0]][len(prefix):], body[hits[0] + 1:hits[0] + 2]
+        if (value and not value.startswith(" ")) or (after and not _NEXT_KEY.match(after[0])):
+            return None   # not "key: value", or the value goes on below (nested, multi-line)
+        value = value.strip()
+        if value in ("''", '""'):
+            value = ""
+        elif value and (not _PLAIN_VALUE.fullmatch(value) or value.lower() in _YAML_WORDS):
+            return None
+        found[key] = value
+    return found
 
 
 class _LazyAnyReader:
@@ -543,6 +587,9 @@ def atomic_output(final_path, overwrite=False):
     overwrite an existing path unless ``overwrite``; the old file or directory is then
     replaced only once the new one is complete.
     """
+    import shutil   # here: a score never writes through this, and the imports cost ~8 ms
+    import tempfile
+
     final_path = Path(final_path)
     if final_path.exists() and not overwrite:
         raise InputError(f"{final_path}: exists already (not overwriting; --force replaces it)")

@@ -325,7 +325,7 @@ class Scan:
                                      batch.raws()):
                 yield channels[i], t_ns, data
 
-    def batches(self, topics=None):
+    def batches(self, topics=None, prefetch=True):
         """Yield the messages in file order as :class:`~kinetosis_ros.io.mcap_batch.
         MessageBatch` es, one per chunk: ``batch.topics`` holds the :class:`Channel` s that
         ``batch.topic_index`` points into.  The records of a chunk are walked by one compiled
@@ -341,11 +341,13 @@ class Scan:
         except (OSError, ValueError) as exc:
             raise InputError(f"{self.path}: cannot read: {exc}") from None
         view = memoryview(mapped)
-        prefetch = ChunkPrefetch(view, len(MAGIC), len(view))
+        # ``prefetch``: decompress in a second thread (not when the caller's cores are busy)
+        prefetch = ChunkPrefetch(view, len(MAGIC), len(view)) if prefetch else None
         try:
             yield from self._scan(view, topics, _PageRelease(mapped), prefetch)
         finally:
-            prefetch.close()
+            if prefetch is not None:
+                prefetch.close()
             del view
             try:
                 mapped.close()

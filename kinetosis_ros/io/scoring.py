@@ -51,6 +51,10 @@ class ScoreOptions:
         data moved from the cabin's IMU position, odometry from base_link's origin)
     display_bins : bins of the min/max envelope of every series kept for the HTML report
         (``io.envelope``: peaks survive; 2 points per bin, between 1x and 2x this many bins)
+    threads : read an MCAP bag beside the models (decompression, decoding, checks and
+        resampling in two more threads; the same batches, the same bits).  A fleet with several
+        workers turns it off: its workers fill the cores already, and the hand-offs would only
+        add CPU time
     """
 
     imu_topic: str | None = None
@@ -63,6 +67,7 @@ class ScoreOptions:
     series_rate_hz: float = 10.0
     cabin: object = None
     display_bins: int = 2000
+    threads: bool = True
 
 
 MAX_SERIES_POINTS = 50_000
@@ -145,7 +150,8 @@ class BagScorer:
         the same order, so the same bits."""
         total = sum(self.bag.topics[t].count for t in self.source.topics if t in self.bag.topics)
         grid = self._grid_batches
-        batches = read_ahead(grid) if self.bag.reads_in_any_thread else grid()
+        beside = self.options.threads and self.bag.reads_in_any_thread
+        batches = read_ahead(grid) if beside else grid()
         with contextlib.closing(batches):   # an error here stops the reader at once
             for joined, messages in batches:
                 if progress is not None and messages:
@@ -161,7 +167,8 @@ class BagScorer:
         """The reading side: each batch of the bag decoded, checked, resampled onto the grid
         and joined across streams; ``(joined or None, messages read)`` per batch."""
         by_topic = {s.spec.topic: s for s in self.streams}
-        for batch in self.bag.batches(self.source.topics, self.options.chunk_size):
+        for batch in self.bag.batches(self.source.topics, self.options.chunk_size,
+                                      threads=self.options.threads):
             for topic, stream in by_topic.items():
                 items = batch.of_topic(topic) if len(by_topic) > 1 else batch
                 if len(items):
