@@ -98,3 +98,30 @@ def test_every_status_is_reached():
     assert [STATUS_NAMES[int(c)] for c in got.status] == [
         "ok", "non_finite", "out_of_range", "bad_orientation", "wrong_frame", "ok"]
     assert rng is not None
+
+
+DECODED_FIELDS = ("stamp_ns", "values", "has_orientation", "status", "frame_matches")
+
+
+@pytest.mark.skipif(not numba_wanted(), reason="numba not installed or KINETOSIS_NO_NUMBA set")
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(imu_messages(), st.lists(st.integers(1, 40), max_size=4))
+def test_a_joined_batch_decodes_part_by_part_without_joining_its_bytes(case, cuts):
+    """``MessageBatch.concatenate`` keeps its parts; the compiled decoder walks them into the
+    rows of one result, equal to decoding the joined bytes, and the bytes are never joined."""
+    from kinetosis_ros.io.imu_batch import imu_cdr_batch_classified
+
+    raws, _ = case
+    whole = MessageBatch.from_messages([(TOPIC, i, r) for i, r in enumerate(raws)], [TOPIC])
+    bounds = sorted({0, len(raws), *[c for c in cuts if c < len(raws)]})
+    joined = MessageBatch.concatenate([whole.select(slice(a, b))
+                                       for a, b in zip(bounds[:-1], bounds[1:])])
+    got = imu_cdr_batch_classified(joined, b"base_link")
+    if len(bounds) > 2:
+        assert joined.parts and joined._buffer is None, "the decoder joined the bytes"
+    ref = imu_cdr_batch_classified(whole, b"base_link")
+    assert (got is None) == (ref is None)
+    if ref is not None:
+        for name in DECODED_FIELDS:
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+    assert joined.raws() == whole.raws()   # and joined on demand, the same bytes

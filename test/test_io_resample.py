@@ -19,6 +19,7 @@ def _stream(seed, n, jitter_ns, gaps):
     t = 1_700_000_000_000_000_000 + np.cumsum(np.maximum(step, 1))
     q = rng.normal(size=(n, 4)) * 0.01 + [0.1, 0.2, 0.3, 0.9]
     q[n // 2:] *= -1                                     # a sign flip: the continuity fix
+    q[rng.random(n) < 0.05] *= -1                        # and single samples flipped
     values = np.column_stack([q, rng.normal(size=(n, 6))])
     return t, values
 

@@ -45,12 +45,19 @@ def imu_cdr_batch_classified(batch, frame_id_bytes, limits=SENSOR_RANGE):
     expected ``header.frame_id`` (UTF-8).  None when a message is not little-endian CDR with
     the Imu layout (the caller then takes the generic path)."""
     out = ImuBatchDecoded(len(batch))
-    ok = _imu_batch_kernel(batch.buffer, batch.starts, batch.sizes,
-                           np.frombuffer(frame_id_bytes, np.uint8),
-                           float(limits.angular_velocity_radps), float(limits.specific_force_mps2),
-                           float(limits.quaternion_norm_sq_tolerance), out.stamp_ns, out.values,
-                           out.has_orientation, out.status, out.frame_matches)
-    return out if ok else None
+    frame = np.frombuffer(frame_id_bytes, np.uint8)
+    lo = 0
+    for part in batch.parts or (batch,):   # a joined batch part by part, into its rows
+        hi = lo + len(part)
+        if not _imu_batch_kernel(part.buffer, part.starts, part.sizes, frame,
+                                 float(limits.angular_velocity_radps),
+                                 float(limits.specific_force_mps2),
+                                 float(limits.quaternion_norm_sq_tolerance), out.stamp_ns[lo:hi],
+                                 out.values[lo:hi], out.has_orientation[lo:hi],
+                                 out.status[lo:hi], out.frame_matches[lo:hi]):
+            return None
+        lo = hi
+    return out
 
 
 @njit(cache=True, inline="always")

@@ -122,14 +122,41 @@ class MessageBatch:
     ``buffer`` is a uint8 array (a decompressed chunk, or several concatenated); message ``i``
     is ``buffer[starts[i]:starts[i] + sizes[i]]`` on topic ``topics[topic_index[i]]``, logged
     at ``log_ns[i]``.  Decoders read fixed-layout fields of all messages at once from
-    :meth:`rows`; anything else takes :meth:`raws` to a generic deserialiser."""
+    :meth:`rows`; anything else takes :meth:`raws` to a generic deserialiser.
+
+    A batch joined by :meth:`concatenate` keeps its ``parts``: a decoder that walks them
+    (the Imu kernel) never needs the joined buffer, which is built on first use of ``buffer``
+    or ``starts`` (copying every message's bytes once cost a seventh of the reading side)."""
 
     topics: tuple
     topic_index: np.ndarray
     log_ns: np.ndarray
-    buffer: np.ndarray
-    starts: np.ndarray
+    _buffer: np.ndarray   # None until joined from ``parts``
+    _starts: np.ndarray
     sizes: np.ndarray
+    parts: tuple = ()
+
+    @property
+    def buffer(self):
+        if self._buffer is None:
+            self._join()
+        return self._buffer
+
+    @property
+    def starts(self):
+        if self._starts is None:
+            self._join()
+        return self._starts
+
+    def _join(self):
+        """The parts' used bytes copied into one buffer."""
+        chunks, starts, offset = [], [], 0
+        for b in self.parts:
+            lo, hi = int(b.starts.min()), int((b.starts + b.sizes).max())
+            chunks.append(b.buffer[lo:hi])
+            starts.append(b.starts - lo + offset)
+            offset += hi - lo
+        self._buffer, self._starts = np.concatenate(chunks), np.concatenate(starts)
 
     def __len__(self):
         return int(self.log_ns.shape[0])
@@ -196,23 +223,17 @@ class MessageBatch:
 
     @staticmethod
     def concatenate(batches):
-        """One batch of several (their used bytes copied into one buffer)."""
+        """One batch of several: its ``parts``, their bytes joined only when asked for."""
         batches = [b for b in batches if len(b)]
         if len(batches) == 1:
             return batches[0]
         if not batches:
             raise ValueError("nothing to concatenate")
-        parts, starts, offset = [], [], 0
-        for b in batches:
-            lo, hi = int(b.starts.min()), int((b.starts + b.sizes).max())
-            parts.append(b.buffer[lo:hi])
-            starts.append(b.starts - lo + offset)
-            offset += hi - lo
         first = batches[0]
         return MessageBatch(
             first.topics, np.concatenate([b.topic_index for b in batches]),
-            np.concatenate([b.log_ns for b in batches]), np.concatenate(parts),
-            np.concatenate(starts), np.concatenate([b.sizes for b in batches]))
+            np.concatenate([b.log_ns for b in batches]), None, None,
+            np.concatenate([b.sizes for b in batches]), tuple(batches))
 
 
 def rebatch(batches, size):

@@ -47,14 +47,10 @@ class UniformResampler:
         values = np.asarray(values, dtype=float)
         if t_ns.size == 0:
             return self._empty(values.shape[1:])
-        if self.quaternion_columns is not None:
-            q = values[:, self.quaternion_columns]
-            ref = None if self._last_v is None else self._last_v[self.quaternion_columns]
-            values = values.copy()
-            values[:, self.quaternion_columns] = quaternion_make_continuous(q, ref)
-        if self._last_t is not None:
-            t_ns = np.concatenate([[self._last_t], t_ns])
-            values = np.concatenate([self._last_v[None, :], values])
+        if numba_wanted():
+            t_ns, values = self._joined_compiled(t_ns, values)
+        else:
+            t_ns, values = self._joined(t_ns, values)
         self._last_t, self._last_v = int(t_ns[-1]), values[-1].copy()
         # First grid index not before the first sample (a later-starting stream skips ahead).
         k_first = max(self.next_k, -(-(int(t_ns[0]) - self.t0_ns) // self.dt_ns))
@@ -79,6 +75,33 @@ class UniformResampler:
             out[:, q] = quaternion_normalize(out[:, q])
         return self._advanced(k_last, k, grid_t, out)
 
+    def _joined(self, t_ns, values):
+        """The chunk with its quaternion sign-continuous and the previous chunk's last sample
+        first (when there is one)."""
+        if self.quaternion_columns is not None:
+            q = values[:, self.quaternion_columns]
+            ref = None if self._last_v is None else self._last_v[self.quaternion_columns]
+            values = values.copy()
+            values[:, self.quaternion_columns] = quaternion_make_continuous(q, ref)
+        if self._last_t is not None:
+            t_ns = np.concatenate([[self._last_t], t_ns])
+            values = np.concatenate([self._last_v[None, :], values])
+        return t_ns, values
+
+    def _joined_compiled(self, t_ns, values):
+        """:meth:`_joined` with one copy of the values and the sign fix compiled (the same
+        bits: tested)."""
+        start = 0 if self._last_t is None else 1
+        joined = np.empty((start + values.shape[0], values.shape[1]))
+        if start:
+            joined[0] = self._last_v
+            t_ns = np.concatenate([[self._last_t], t_ns])
+        joined[start:] = values
+        q = self.quaternion_columns
+        if q is not None:
+            _make_continuous_kernel(joined, int(q.start), start)
+        return t_ns, joined
+
     def _advanced(self, k_last, k, grid_t, out):
         self.next_k = int(k_last) + 1
         return k, grid_t, out
@@ -86,6 +109,30 @@ class UniformResampler:
     @staticmethod
     def _empty(value_shape):
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0,) + tuple(value_shape))
+
+
+@njit(cache=True, signature="void(f8[:, ::1], i8, i8)")
+def _make_continuous_kernel(values, q0, start):
+    """:func:`~kinetosis_ros.models.frames.quaternion_make_continuous` in place on the
+    quaternion in columns ``q0:q0 + 4`` of rows ``start:``, row ``start - 1`` (already
+    continuous) the reference when ``start`` is 1: each sample's dot product with its original
+    predecessor in numpy's order of additions, the sign flipped where it is negative."""
+    ref = start - 1 if start > 0 else 0
+    p0, p1, p2, p3 = values[ref, q0], values[ref, q0 + 1], values[ref, q0 + 2], values[ref, q0 + 3]
+    sign = 1.0
+    for t in range(start, values.shape[0]):
+        c0, c1, c2, c3 = values[t, q0], values[t, q0 + 1], values[t, q0 + 2], values[t, q0 + 3]
+        dot = c0 * p0
+        dot += c1 * p1
+        dot += c2 * p2
+        dot += c3 * p3
+        if dot < 0.0:
+            sign = -sign
+        values[t, q0] = c0 * sign
+        values[t, q0 + 1] = c1 * sign
+        values[t, q0 + 2] = c2 * sign
+        values[t, q0 + 3] = c3 * sign
+        p0, p1, p2, p3 = c0, c1, c2, c3
 
 
 @njit(cache=True, signature="void(f8[::1], f8[:, ::1], f8[::1], f8[:, ::1], i8, i8)")

@@ -414,14 +414,15 @@ def _head_inputs_from_imu_compiled(s, omega, q, g):
     quaternion not of unit norm: the numpy path then names the problem."""
     n = s.shape[0]
     out = np.empty((5, n, 3))
-    if not _head_inputs_kernel(np.ascontiguousarray(s), np.ascontiguousarray(omega),
-                               np.ascontiguousarray(q), float(g), out):
+    # any strides: the scorer passes column slices of its (T, 10) samples, copied for nothing
+    if not _head_inputs_kernel(np.asarray(s, dtype=float), np.asarray(omega, dtype=float),
+                               np.asarray(q, dtype=float), float(g), out):
         return None
     return HeadInputs(a_head=out[0], omega_head=out[1], gravity_head=out[2],
                       euler_body=out[3], a_body=out[4])
 
 
-@njit(cache=True, signature="b1(f8[:, ::1], f8[:, ::1], f8[:, ::1], f8, f8[:, :, ::1])")
+@njit(cache=True, signature="b1(f8[:, :], f8[:, :], f8[:, :], f8, f8[:, :, ::1])")
 def _head_inputs_kernel(s, omega, q, g, out):
     """Fill ``out`` (5, T, 3) = a_head, omega_head, gravity_head, euler_body, a_body; False
     (``out`` incomplete) at the first non-finite sample or non-unit quaternion (|q| - 1 > 1e-3,

@@ -119,6 +119,8 @@ def classify_sample(values, limits: SensorRange = SENSOR_RANGE):
 # --------------------------------------------------------------------------------------------
 def first_nonfinite(conflict, fmss):
     """Index of the first sample whose conflict or FMSS is not finite, else None."""
+    if np.isfinite(fmss).all() and np.isfinite(conflict).all():   # no per-sample reduction
+        return None
     bad = ~(np.isfinite(fmss) & np.isfinite(conflict).all(axis=-1))
     return int(np.argmax(bad)) if bad.any() else None
 
