@@ -7,7 +7,6 @@ Exit codes: 0 ok, 1 a check failed or a partial result (labelled in every output
 import os
 import argparse
 import importlib
-import pkgutil
 import sys
 from pathlib import Path
 
@@ -37,6 +36,8 @@ def build_parser(command=None):
         _register(command, subparsers)
         if command in subparsers.choices:
             return _show_defaults(parser)
+    import pkgutil
+
     names = sorted(m.name for m in pkgutil.iter_modules(cli_package.__path__)
                    if m.name not in ("main", "common", command))  # not commands
     for name in names:

@@ -58,8 +58,8 @@ def register(subparsers):
     p.add_argument("--no-orientation", choices=("error", "gyro"), default="error",
                    help="IMU without orientation (REP-145 covariance -1): reject (default) or "
                    "integrate the gravity direction from the gyro")
-    p.add_argument("--chunk-size", type=int, default=5_000, metavar="N",
-                   help="messages per streamed chunk (memory vs speed; default 5000)")
+    p.add_argument("--chunk-size", type=int, default=20_000, metavar="N",
+                   help="messages per streamed chunk (memory vs speed; default %(default)s)")
     p.add_argument("--cabin", metavar="CABIN.yaml",
                    help="also score every seat of a cabin file (seats and IMU position, "
                    "base_link metres; e.g. config/cabin.yaml): per-seat table, worst seat")

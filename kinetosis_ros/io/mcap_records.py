@@ -245,7 +245,21 @@ def _zstd_decompressor():
     try:
         import zstandard
     except ImportError:
-        zstandard = None
+        zstd = _standard_zstd()
+        return lambda data, size: zstd.decompress(data)
+
+    def decompress(data, size):
+        out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        if len(out) < size:
+            zstd = _standard_zstd()   # imported only for such a chunk
+            if zstd is not None:
+                return zstd.decompress(data)
+        return out
+    return decompress
+
+
+def _standard_zstd():
+    """The standard library's zstd module (3.14, or its backport), or None."""
     try:
         from compression import zstd  # Python 3.14
     except ImportError:
@@ -253,15 +267,7 @@ def _zstd_decompressor():
             from backports import zstd
         except ImportError:
             zstd = None
-    if zstandard is None:
-        return lambda data, size: zstd.decompress(data)
-
-    def decompress(data, size):
-        out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-        if len(out) < size and zstd is not None:
-            return zstd.decompress(data)
-        return out
-    return decompress
+    return zstd
 
 
 def _chunk_records(content, offset):

@@ -15,6 +15,7 @@ changes nothing but speed and memory (tested).
 from __future__ import annotations
 
 import contextlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,7 +29,6 @@ from kinetosis_ros.io.quality import QualityPolicy, StreamQuality, nominal_inter
 from kinetosis_ros.io.envelope import Envelope, EnvelopeBuilder
 from kinetosis_ros.io.read_ahead import read_ahead
 from kinetosis_ros.io.resample import GridAligner, UniformResampler
-from kinetosis_ros.models.frames import norm3
 from kinetosis_ros.models.validity import simulate_finite
 
 
@@ -61,7 +61,7 @@ class ScoreOptions:
     odom_topic: str | None = None
     accel_topic: str | None = None
     models: tuple = MODEL_NAMES
-    chunk_size: int = 5_000
+    chunk_size: int = 20_000
     policy: QualityPolicy = field(default_factory=QualityPolicy)
     no_orientation: str = "error"
     series_rate_hz: float = 10.0
@@ -313,9 +313,11 @@ class BagScorer:
             self.fmss_max[name] = max(self.fmss_max[name], float(np.max(res.score)))
             self.fmss_final[name] = float(res.score[-1])
             self.conflict_final[name] = res.conflict_head[-1].copy()
-            self.conflict_sq[name] += np.sum(res.conflict_head ** 2, axis=0)
-            self.conflict_max_norm[name] = max(self.conflict_max_norm[name],
-                                               float(np.max(norm3(res.conflict_head))))
+            squares = res.conflict_head * res.conflict_head
+            self.conflict_sq[name] += np.sum(squares, axis=0)
+            # the largest |conflict|: sqrt is monotonic, so sqrt(max) is max(sqrt), bit for bit
+            self.conflict_max_norm[name] = max(self.conflict_max_norm[name], math.sqrt(float(
+                np.max(squares[:, 0] + squares[:, 1] + squares[:, 2]))))
         for sink in self.sinks:
             sink.write(t_ns, fmss, conflict)
         t_s = (t_ns - self.t0_ns) / NS_PER_S

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -114,6 +113,8 @@ def _store(key, value):
     directory = cache_dir()
     if directory is None:
         return
+    import tempfile   # here: only writing the cache needs it (~6 ms of every start otherwise)
+
     try:
         directory.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=".filter_designs.", dir=directory)
