@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import signal
 
 from kinetosis_ros.models import filters
@@ -146,3 +148,28 @@ def test_an_edited_design_is_never_read_back_stale(cache, tmp_path, monkeypatch)
     probe = importlib.reload(probe)
     filters.clear_memory()
     assert filters.design("probe", probe.compute, 2.0)[0].tolist() == [2.0, 30.0]
+
+
+@pytest.mark.skipif(not numba_wanted(), reason="numba not installed or KINETOSIS_NO_NUMBA set")
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([(40, 3), (3, 17, 3), (2, 2, 9, 3)]),
+       st.sampled_from([2.0, 1.5, 3.0]), st.booleans(), st.booleans())
+def test_compiled_severity_equals_the_numpy_stages_bit_for_bit(seed, shape, n, continuing,
+                                                                strided):
+    """``severity_score`` (one compiled pass) against its numpy stages, norm3 -> Hill -> the
+    lag's lfilter: the same bits, the same lag state, for batches, streams and strided views."""
+    from kinetosis_ros.models import frames, severity
+    from kinetosis_ros.models.parameters import SeverityParams
+
+    rng = np.random.default_rng(seed)
+    conflict = rng.normal(size=shape) * rng.choice([1e-3, 0.3, 5.0])
+    if strided:
+        conflict = np.repeat(conflict, 2, axis=-2)[..., ::2, :]
+    params = SeverityParams(n=n)
+    state = severity.LagState(rng.normal(size=shape[:-2] + (2,))) if continuing else None
+    compiled, lag = severity.severity_score(conflict, 0.01, params, state)
+    numpy_stages, lag_ref = severity.severity_from_norm(frames.norm3(conflict), 0.01, params,
+                                                        state)
+    np.testing.assert_array_equal(compiled, numpy_stages)
+    np.testing.assert_array_equal(lag.zi, lag_ref.zi)
+    assert compiled.shape == shape[:-1]

@@ -17,7 +17,8 @@ KERNEL_MODULES = (
     "kinetosis_ros.io.mcap_batch", "kinetosis_ros.io.imu_batch", "kinetosis_ros.io.resample",
     "kinetosis_ros.io.envelope",
     "kinetosis_ros.models.cabin", "kinetosis_ros.models.filters", "kinetosis_ros.models.frames",
-    "kinetosis_ros.models.svc_nonlinear", "kinetosis_ros.models.svc_linear",
+    "kinetosis_ros.models.severity", "kinetosis_ros.models.svc_nonlinear",
+    "kinetosis_ros.models.svc_linear",
     "kinetosis_ros.models.svc_in1",
 )
 """The modules whose kernels declare an ahead-of-time signature (a test checks the list)."""
