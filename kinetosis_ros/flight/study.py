@@ -42,6 +42,7 @@ from kinetosis_ros.contract import AXES
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.flight.decoupling import CHANNEL_OF_AXIS
 from kinetosis_ros.flight.plant import STATE_NAMES
+from kinetosis_ros.models.jit import batch_in_threads, njit
 
 DEFAULT_DT_S = 0.05
 """Sample interval of the study, s: the loop is discretised exactly, and the kinetosis model's
@@ -307,43 +308,35 @@ def _padded_index(loop, n):
     return np.concatenate([body, np.arange(n - loop.n_ceti, n)])
 
 
-_RECURSION = None
-
-
-def _compiled_recursion():
-    """numba kernel: X[b, k+1] = Phi[b] X[b, k] + W[b, k] over a chunk (compiled once, cached)."""
-    global _RECURSION
-    if _RECURSION is None:
-        import numba
-
-        @numba.njit(cache=True, fastmath=False)
-        def recursion(Phi, x0, W, out):
-            B, T, n = W.shape
-            for b in range(B):
-                x = x0[b].copy()
-                for k in range(T):
-                    y = W[b, k].copy()
-                    for i in range(n):
-                        acc = 0.0
-                        for j in range(n):
-                            acc += Phi[b, i, j] * x[j]
-                        y[i] += acc
-                    x = y
-                    out[b, k] = x
-            return out
-
-        _RECURSION = recursion
-    return _RECURSION
+@njit(cache=True, nogil=True)
+def _recursion_kernel(Phi, x0, W, out):
+    """``X[b, k+1] = Phi[b] X[b, k] + W[b, k]`` over a chunk, stream by stream."""
+    B, T, n = W.shape
+    for b in range(B):
+        x = x0[b].copy()
+        for k in range(T):
+            y = W[b, k].copy()
+            for i in range(n):
+                acc = 0.0
+                for j in range(n):
+                    acc += Phi[b, i, j] * x[j]
+                y[i] += acc
+            x = y
+            out[b, k] = x
 
 
 def propagate(Phi, x0, W):
     """States after each step of ``X_k+1 = Phi X_k + W_k``: (B, T, n) for W (B, T, n).
 
-    ``Phi`` (B, n, n) per batch element, ``x0`` (B, n).  Compiled (numba) time recursion.
+    ``Phi`` (B, n, n) per batch element, ``x0`` (B, n).  Compiled (numba) time recursion; a
+    batch's streams run on every core (the kernel releases the GIL; each stream's bits are
+    the same however they are split).
     """
+    Phi, x0, W = (np.ascontiguousarray(a, dtype=float) for a in (Phi, x0, W))
     out = np.empty_like(W)
-    return _compiled_recursion()(np.ascontiguousarray(Phi), np.ascontiguousarray(x0),
-                                 np.ascontiguousarray(W), out)
+    batch_in_threads(lambda lo, hi: _recursion_kernel(Phi[lo:hi], x0[lo:hi], W[lo:hi],
+                                                      out[lo:hi]), W.shape[0])
+    return out
 
 
 @dataclass

@@ -18,7 +18,9 @@ Input vector order (Eq. 15): ``u_MS = [a_x a_y a_z (FRD, m/s^2), phi theta psi (
 p q r (FRD, rad/s)]``; state order (Eq. 14): ``v, v_hat, xi1, xi2, z, da_I, dv_I`` (each x y z,
 head frame).
 """
+import math
 from dataclasses import dataclass
+
 import numpy as np
 
 from kinetosis_ros.errors import InputError
@@ -350,7 +352,8 @@ def linear_drive_head(a_body, euler_body, params):
 def _linear_fmss_py(a, e, g, Ka, B, A, zi, b_hill, n_hill, P, bl, al, lag, conflict, fmss):
     """One pass per stream: drive (Eq. 16), the three conflict biquads (direct form II
     transposed, as scipy.signal.lfilter), Hill and the severity lag; zi (N, 3, 2) and lag (N, 2)
-    are updated in place.  a, e (N, T, 3) body specific force and Euler angles."""
+    are updated in place.  a, e (N, T, 3) body specific force and Euler angles.  False at the
+    first non-finite input (the outputs and states are then incomplete)."""
     c = 1.0 - Ka
     ib2 = 1.0 / (b_hill * b_hill)
     square = n_hill == 2.0
@@ -360,6 +363,9 @@ def _linear_fmss_py(a, e, g, Ka, B, A, zi, b_hill, n_hill, P, bl, al, lag, confl
         z20, z21 = zi[j, 2, 0], zi[j, 2, 1]
         l0, l1 = lag[j, 0], lag[j, 1]
         for k in range(a.shape[1]):
+            for i in range(3):
+                if not (math.isfinite(a[j, k, i]) and math.isfinite(e[j, k, i])):
+                    return False
             d0 = c * a[j, k, 0] - g * e[j, k, 1]
             d1 = -c * a[j, k, 1] - g * e[j, k, 0]
             d2 = -c * a[j, k, 2]
@@ -386,10 +392,11 @@ def _linear_fmss_py(a, e, g, Ka, B, A, zi, b_hill, n_hill, P, bl, al, lag, confl
         zi[j, 1, 0], zi[j, 1, 1] = z10, z11
         zi[j, 2, 0], zi[j, 2, 1] = z20, z21
         lag[j, 0], lag[j, 1] = l0, l1
+    return True
 
 
 _linear_fmss_kernel = njit(cache=True, signature=(
-    "void(f8[:, :, ::1], f8[:, :, ::1], f8, f8, f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8, f8, f8,"
+    "b1(f8[:, :, ::1], f8[:, :, ::1], f8, f8, f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8, f8, f8,"
     " f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1])"))(_linear_fmss_py) \
     if numba_installed() else None
 
@@ -453,8 +460,6 @@ class LinearSVC:
 
         a = np.ascontiguousarray(inputs.a_body, dtype=float)
         e = np.ascontiguousarray(inputs.euler_body, dtype=float)
-        if not (np.isfinite(a).all() and np.isfinite(e).all()):
-            inputs.check_finite()   # names the bad field and sample
         p, sev = self.params, self.params.severity
         filters = axis_filters(p, dt)
         B = np.array([f[0] for f in filters])
@@ -472,8 +477,10 @@ class LinearSVC:
         bl, al = lag_filter(float(sev.tau_I_s), float(dt))
         conflict = np.empty_like(a2)
         fmss = np.empty(a2.shape[:2])
-        kernel(a2, e2, p.g_mps2, p.K_a, B, A, zi, sev.b_mps2, sev.n, sev.P, bl, al, lag,
-               conflict, fmss)
+        if not kernel(a2, e2, p.g_mps2, p.K_a, B, A, zi, sev.b_mps2, sev.n, sev.P, bl, al, lag,
+                      conflict, fmss):   # the kernel checks every input is finite
+            inputs.check_finite()   # names the bad field and sample
+            raise InputError("inputs are not finite")
         return SVCResult(conflict_head=conflict.reshape(a.shape), fmss=fmss.reshape(batch + (T,)),
                          state=LinearSVCState(zi.reshape(batch + (3, 2)),
                                               LagState(lag.reshape(batch + (2,)))))
