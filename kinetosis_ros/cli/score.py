@@ -66,7 +66,8 @@ def register(subparsers):
     p.add_argument("--recursive", action="store_true",
                    help="score every bag under the directory PATH; print one summary table")
     p.add_argument("--jobs", type=int, default=0, metavar="N",
-                   help="parallel processes for --recursive (default: number of cores)")
+                   help="parallel processes for --recursive, each scoring a bag on one core "
+                   "(default: number of cores)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="with --recursive: run on this Dask cluster (needs the 'fleet' extra)")
     p.add_argument("--scheduler-timeout", type=float, default=10.0, metavar="S",
@@ -309,8 +310,8 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
     """Summary rows (or ``{"bag", "error"}``) of many bags, in the order of ``bags``.
 
     Parallel across local processes (``jobs``, default one per core), or on the Dask cluster
-    at ``scheduler`` (``dask.distributed``; each bag is one task, scored where it runs).
-    ``row`` is the per-bag function (default ``io.scoring.summary_row``).  The bags are handed
+    at ``scheduler`` (``dask.distributed``; each bag is one task, scored where it runs); each bag
+    in one thread (``ScoreOptions.threads`` off) unless it is the only one.  ``row`` is the per-bag function (default ``io.scoring.summary_row``).  The bags are handed
     out largest first, so that no worker is left scoring a long flight alone at the end.
     """
     from kinetosis_ros.io.scoring import summary_row
@@ -319,9 +320,11 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
 
     bags = [str(b) for b in bags]
     order = largest_first(bags)
-    # Several workers fill the cores: a bag's own reading threads would only add hand-offs
-    # (CPU time) there.  One worker, or one bag, keeps them.
-    several = dataclasses.replace(options, threads=False)
+    # A fleet's parallelism is its workers (--jobs, one per core by default): each scores a bag
+    # in one thread, so N workers use N cores (a bag's reading threads would only add hand-offs
+    # where the workers fill the cores, and make --jobs 1 take 1.5 cores).  One bag alone is
+    # read beside its models, as by kinetosis score BAG.
+    several = dataclasses.replace(options, threads=len(bags) == 1)
     if scheduler:
         try:
             from dask.distributed import Client
@@ -345,7 +348,7 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
 
     jobs = jobs or os.cpu_count() or 1
     if jobs == 1 or len(bags) == 1:
-        return [summary_row(b, options) for b in progress(bags, desc="bags")]
+        return [summary_row(b, several) for b in progress(bags, desc="bags")]
     # The workers are forked from this process: what it has imported, they need not.
     from kinetosis_ros.models import pipeline  # noqa: F401 - numpy, numba and the models
 

@@ -52,9 +52,9 @@ class ScoreOptions:
     display_bins : bins of the min/max envelope of every series kept for the HTML report
         (``io.envelope``: peaks survive; 2 points per bin, between 1x and 2x this many bins)
     threads : read an MCAP bag beside the models (decompression, decoding, checks and
-        resampling in two more threads; the same batches, the same bits).  A fleet with several
-        workers turns it off: its workers fill the cores already, and the hand-offs would only
-        add CPU time
+        resampling in two more threads; the same batches, the same bits).  A fleet of several
+        bags turns it off: its workers (one per core) are its parallelism, and the hand-offs
+        would only add CPU time
     """
 
     imu_topic: str | None = None
