@@ -311,8 +311,9 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
 
     Parallel across local processes (``jobs``, default one per core), or on the Dask cluster
     at ``scheduler`` (``dask.distributed``; each bag is one task, scored where it runs); each bag
-    in one thread (``ScoreOptions.threads`` off) unless it is the only one.  ``row`` is the per-bag function (default ``io.scoring.summary_row``).  The bags are handed
-    out largest first, so that no worker is left scoring a long flight alone at the end.
+    in one thread (``ScoreOptions.threads`` off) unless it is the only one.  ``row`` is the
+    per-bag function (default ``io.scoring.summary_row``).  The bags are handed out largest
+    first, so that no worker is left scoring a long flight alone at the end.
     """
     from kinetosis_ros.io.scoring import summary_row
 
@@ -324,7 +325,7 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
     # in one thread, so N workers use N cores (a bag's reading threads would only add hand-offs
     # where the workers fill the cores, and make --jobs 1 take 1.5 cores).  One bag alone is
     # read beside its models, as by kinetosis score BAG.
-    several = dataclasses.replace(options, threads=len(bags) == 1)
+    per_bag = dataclasses.replace(options, threads=len(bags) == 1)
     if scheduler:
         try:
             from dask.distributed import Client
@@ -337,7 +338,7 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         with client:
             # Earlier submissions run first (higher priority): the largest bags lead.
-            futures = [client.submit(summary_row, bags[i], options=several, pure=False,
+            futures = [client.submit(summary_row, bags[i], options=per_bag, pure=False,
                                      priority=len(order) - rank)
                        for rank, i in enumerate(order)]
             return _in_input_order(order, client.gather(futures))
@@ -348,13 +349,13 @@ def score_many(bags, options, jobs=0, scheduler=None, scheduler_timeout_s=10.0, 
 
     jobs = jobs or os.cpu_count() or 1
     if jobs == 1 or len(bags) == 1:
-        return [summary_row(b, several) for b in progress(bags, desc="bags")]
+        return [summary_row(b, per_bag) for b in progress(bags, desc="bags")]
     # The workers are forked from this process: what it has imported, they need not.
     from kinetosis_ros.models import pipeline  # noqa: F401 - numpy, numba and the models
 
     with ProcessPoolExecutor(max_workers=min(jobs, len(bags))) as pool:
         rows = list(progress(pool.map(summary_row, [bags[i] for i in order],
-                                      [several] * len(bags)), total=len(bags), desc="bags"))
+                                      [per_bag] * len(bags)), total=len(bags), desc="bags"))
     return _in_input_order(order, rows)
 
 

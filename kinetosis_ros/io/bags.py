@@ -404,7 +404,7 @@ def _is_mcap_metadata(directory):
         doc = yaml.safe_load(text)
         info = doc["rosbag2_bagfile_information"]
         return info.get("storage_identifier") == "mcap" and not info.get("compression_mode")
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+    except (yaml.YAMLError, KeyError, TypeError, AttributeError):
         return False
 
 
@@ -424,8 +424,8 @@ def _plain_info_scalars(text, keys):
     next line another key of the mapping; nothing may sit at the top level beside the one
     mapping, and no anchors, aliases, tags or tabs.  (A metadata.yaml that is not YAML at all
     elsewhere still gets its two plain keys read: the MCAP files are then read as MCAP.)"""
-    lines = text.splitlines()
-    body = [line for line in lines if line.strip() and not line.lstrip().startswith("#")]
+    body = [line for line in text.splitlines()
+            if line.strip() and not line.lstrip().startswith("#")]
     if not body or body[0] != _INFO_KEY or any(not line.startswith(" ") for line in body[1:]):
         return None
     if any(char in text for char in "\t&*!"):

@@ -25,8 +25,8 @@ from kinetosis_ros.contract import (
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.io import sources as src
 from kinetosis_ros.io.bags import open_bag
-from kinetosis_ros.io.quality import QualityPolicy, StreamQuality, nominal_interval_ns
 from kinetosis_ros.io.envelope import Envelope, EnvelopeBuilder
+from kinetosis_ros.io.quality import QualityPolicy, StreamQuality, nominal_interval_ns
 from kinetosis_ros.io.read_ahead import read_ahead
 from kinetosis_ros.io.resample import GridAligner, UniformResampler
 from kinetosis_ros.models.validity import simulate_finite
@@ -352,7 +352,6 @@ class BagScorer:
             counts["first_t_s"] = (int(t_ns[min(at, len(t_ns) - 1)]) - self.t0_ns) / NS_PER_S
 
     def _envelope(self, key, t_s, values):
-
         if key not in self.envelopes:
             self.envelopes[key] = EnvelopeBuilder(self.options.display_bins)
         self.envelopes[key].push(t_s, values)

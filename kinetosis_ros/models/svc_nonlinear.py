@@ -379,8 +379,8 @@ class NonlinearSVC:
             conflict = conflict[:, 1:]
         conflict = conflict.reshape(batch + conflict.shape[-2:])
         fmss, lag = severity_score(conflict, dt, self.params.severity, state.lag)
-        new_state = SVCState(x=x_end.reshape(batch + (N_STATES,)), last_input=u_run[..., -1, :].copy(),
-                             lag=lag)
+        new_state = SVCState(x=x_end.reshape(batch + (N_STATES,)),
+                             last_input=u_run[..., -1, :].copy(), lag=lag)
         return SVCResult(conflict_head=conflict, fmss=fmss, state=new_state)
 
 
