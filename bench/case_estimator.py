@@ -6,6 +6,11 @@ reliable QoS with queues deep enough that nothing may be lost (bench/dds_procs.p
 
     publisher (Imu, 1 kHz) --> kinetosis_estimator (both models) --> listener (FMSS, diagnostics)
 
+Publisher and listener are as light as a driver and a consumer written in C++ (the messages
+serialised before the run; the FMSS taken in bulk with Fast DDS's receive times): on two cores
+their per-message Python would compete with the node measured (``harness='callbacks'``: the
+harness until 2026-12-17, for comparisons).
+
 The node as shipped takes every IMU message waiting in one wake-up and runs them as one batch
 (parameter ``max_batch``).  Definitions, per run:
 
@@ -13,9 +18,9 @@ The node as shipped takes every IMU message waiting in one wake-up and runs them
   decoding, checks, models, every publish) / the messages it took, counted once per message --
   the target (p99 < 0.5 ms) is on this; the wake-up's own time is reported too
   (``wakeup_*``), with the messages per wake-up;
-* latency = FMSS receive time at the listener - IMU stamp, for every message (the target, p99
-  < 5 ms; it bounds the publish latency from above), and publish time - stamp in the node
-  (``publish_latency_*``);
+* latency = FMSS receive time at the listener (when its Fast DDS received it) - IMU stamp, for
+  every message (the target, p99 < 5 ms; it bounds the publish latency from above), and
+  publish time - stamp in the node (``publish_latency_*``);
 * waited for wake-up = the entry of the wake-up that took a message - its stamp, per message
   (``waited_for_wakeup_*``): the part of the latency before the node's code runs (transport,
   executor, scheduling);
@@ -49,6 +54,8 @@ PROCESSING_P99_LIMIT_S = 0.5e-3
 LATENCY_P99_LIMIT_S = 5e-3
 FMSS_TOL = 1e-9
 PROCS = Path(__file__).with_name("dds_procs.py")
+HARNESS = "light"
+"""Publisher and listener as light as a C++ driver and consumer (bench/dds_procs.py)."""
 
 
 
@@ -91,9 +98,11 @@ def _wait_for_outputs(ready, n, patience_s=10.0, limit_s=120.0):
 
 
 def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as-shipped",
-              max_batch=None):
+              max_batch=None, harness=None):
     """Start estimator and listener, publish for ``duration_s``; returns the three results.
-    ``max_batch``: the node's parameter (None: as shipped)."""
+    ``max_batch``: the node's parameter (None: as shipped); ``harness``: publisher and
+    listener, ``light`` (None) or ``callbacks`` (bench/dds_procs.py)."""
+    harness = harness or HARNESS
     from kinetosis_ros.processes import ManagedProcess
 
     domain, lock = reserve_domain_id()
@@ -113,12 +122,14 @@ def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as
                 env, workdir / "estimator.log", "estimator")
             procs.append(est)
             lis = ManagedProcess([sys.executable, str(PROCS), "listener", str(out["listener"]),
-                                  "--ready", str(ready), "--depth", "20000"],
+                                  "--ready", str(ready), "--depth", "20000",
+                                  "--harness", harness],
                                  env, workdir / "listener.log", "listener")
             procs.append(lis)
             pub = ManagedProcess([sys.executable, str(PROCS), "publisher", str(out["publisher"]),
                                   "--duration", str(duration_s), "--rate", str(RATE_HZ),
-                                  "--ready", str(ready), "--depth", "20000"],
+                                  "--ready", str(ready), "--depth", "20000",
+                                  "--harness", harness],
                                  env, workdir / "publisher.log", "publisher")
             procs.append(pub)
             log(f"estimator: domain {domain}; publishing {duration_s:.0f} s of IMU at "
@@ -148,13 +159,14 @@ def _ms(values_s):
     return {"median": float(m[0]), "p99": float(m[1]), "p999": float(m[2]), "max": float(m[3])}
 
 
-def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", max_batch=None):
+def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", max_batch=None,
+            harness=None):
     """One run of the graph: the numbers and the checks of the module docstring."""
     from kinetosis_ros.models.pipeline import fmss_from_imu
 
     with tempfile.TemporaryDirectory(prefix="kinetosis_bench_dds_") as tmp:
         pub, est, lis, domain = run_graph(duration_s, Path(tmp), executor, breakdown, variant,
-                                          max_batch)
+                                          max_batch, harness)
     if "error" in pub:
         raise RuntimeError(pub["error"])
     n = pub["n"]
@@ -224,7 +236,7 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
     ]
     processing, latency = _ms(per_message_s), _ms(latency_s)
     run = {
-        "max_batch": max_batch or "as shipped", "published": n, "received_fmss": int(uniq.size),
+        "max_batch": max_batch or "as shipped", "harness": harness or HARNESS, "published": n, "received_fmss": int(uniq.size),
         "dropped": dropped, "duplicates": dup, "unexpected_stamps": extra, "node_counts": counts,
         "met": all(c.ok for c in checks), "failing": [c.what for c in checks if not c.ok],
         **{f"processing_{k}_ms": v for k, v in processing.items()},

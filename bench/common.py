@@ -108,6 +108,28 @@ def _fmt(value):
 # ---------------------------------------------------------------------------------------------
 # Machine
 # ---------------------------------------------------------------------------------------------
+def cpu_ticks():
+    """``(steal, total)`` clock ticks of all CPUs since boot (``/proc/stat``), or None where
+    the kernel does not say.  Steal is the time a virtual machine's CPUs were ready to run but
+    the host ran something else: on a shared VM it is what makes one run slower than the next."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if len(fields) < 9 or fields[0] != "cpu":
+        return None
+    ticks = [int(v) for v in fields[1:9]]   # user nice system idle iowait irq softirq steal
+    return ticks[7], sum(ticks)
+
+
+def steal_percent(before, after):
+    """Share of the CPU time between two :func:`cpu_ticks` readings that the host stole, %."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return round(100.0 * (after[0] - before[0]) / (after[1] - before[1]), 1)
+
+
 def machine_info():
     """Cores, CPU model, Python/numpy/numba/scipy versions, date (UTC)."""
     import numba

@@ -10,6 +10,12 @@
   how late every publish was;
 * listener: ``kinetosis/fmss/{nonlinear,linear}`` and ``/diagnostics``; records each FMSS
   message's stamp, value and receive time (system clock);
+
+  both as light as a driver and a consumer in C++ would be (``--harness light``, the default:
+  the IMU messages serialised before the run, the FMSS taken in bulk every 20 ms with the
+  times Fast DDS received them), because on two cores their Python per message competes with
+  the node that is measured; ``--harness callbacks`` is the harness until 2026-12-17 (an rclpy
+  ``Imu`` per message, a Python callback per FMSS that reads the clock);
 * estimator: the ros helper's ``KinetosisEstimator`` node, unchanged except that a subclass
   times every ``on_imu`` callback (the whole per-message processing: conversion, both models,
   four publishes), records when each began (system clock: how long after its first message's
@@ -52,8 +58,12 @@ def _write(path, doc):
 
 
 # ---------------------------------------------------------------------------------------------
-def publisher(out, duration_s, rate_hz, ready, depth):
+def publisher(out, duration_s, rate_hz, ready, depth, harness="light"):
+    """``harness`` 'light': every message serialised before the run, published as CDR bytes
+    (what a driver in C++ costs: a copy); 'callbacks': an rclpy ``Imu`` filled and converted
+    per message, as until 2026-12-17."""
     import rclpy
+    from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import Imu
 
     from bench.common import imu_arrays
@@ -81,29 +91,49 @@ def publisher(out, duration_s, rate_hz, ready, depth):
     stamps = t0_ns + np.arange(n, dtype=np.int64) * step_ns
     late_ns = np.empty(n, dtype=np.int64)
     s_l, w_l, q_l = s.tolist(), w.tolist(), q.tolist()
-    for k in range(n):
-        target = int(stamps[k])
-        now = time.time_ns()
-        if target > now:
-            time.sleep((target - now) * 1e-9)
-        sec, nsec = divmod(target, 1_000_000_000)
+
+    def fill(k):
+        sec, nsec = divmod(int(stamps[k]), 1_000_000_000)
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
         o, a, lin = msg.orientation, msg.angular_velocity, msg.linear_acceleration
         o.x, o.y, o.z, o.w = q_l[k]
         a.x, a.y, a.z = w_l[k]
         lin.x, lin.y, lin.z = s_l[k]
+        return msg
+
+    serialised = None
+    if harness == "light":   # serialised with t0 as above; the stamps (sec, nanosec at bytes
+        serialised = [serialize_message(fill(k)) for k in range(n)]   # 4-12) set again below
+        t0_ns = (time.time_ns() // step_ns + 500) * step_ns   # 0.5 s for the stamps below
+        stamps = t0_ns + np.arange(n, dtype=np.int64) * step_ns
+        stamp_field = struct.Struct("<iI")
+        serialised = [data[:4] + stamp_field.pack(*divmod(int(t), 1_000_000_000)) + data[12:]
+                      for data, t in zip(serialised, stamps.tolist())]
+        first = deserialize_message(serialised[0], Imu).header.stamp
+        assert first.sec * 1_000_000_000 + first.nanosec == t0_ns, "Imu stamp not at bytes 4-12"
+    for k in range(n):
+        target = int(stamps[k])
+        now = time.time_ns()
+        if target > now:
+            time.sleep((target - now) * 1e-9)
+        data = serialised[k] if serialised is not None else fill(k)
         late_ns[k] = time.time_ns() - target
-        pub.publish(msg)
+        pub.publish(data)
     time.sleep(0.5)
     _write(out, {"n": n, "t0_ns": t0_ns, "step_ns": step_ns, "late_ns": late_ns.tolist(),
-                 "cpu_s": _cpu_s()})
+                 "cpu_s": _cpu_s(), "harness": harness})
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
 
 
 # ---------------------------------------------------------------------------------------------
-def listener(out, ready, depth):
+def listener(out, ready, depth, harness="light"):
+    """``harness`` 'light': the FMSS subscriptions belong to a second node that no executor
+    spins; a 20 ms timer takes what they hold, each message with the time Fast DDS received it
+    (``received_timestamp``, system clock), so the listener wakes 50 times a second instead of
+    at every message.  'callbacks' (as until 2026-12-17): a Python callback per message, which
+    reads the clock itself."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
@@ -130,14 +160,28 @@ def listener(out, ready, depth):
             values.append(x)
         return callback
 
+    def take_all():
+        for model, sub in subs.items():
+            stamps, recv, values = records[model]
+            with sub.handle:
+                while (taken := sub.handle.take_message(Vector3Stamped, True)) is not None:
+                    stamp, x, _, _ = decode(taken[0])
+                    recv.append(taken[1]["received_timestamp"])
+                    stamps.append(stamp)
+                    values.append(x)
+
     def on_diag(msg):
         for status in msg.status:
             if status.name.endswith(": input"):
                 diagnostics.append({kv.key: kv.value for kv in status.values})
 
-    subs = {m: node.create_subscription(Vector3Stamped, topic, on_fmss(m), reliable_qos(depth),
-                                        raw=True)
+    takes = harness == "light"
+    owner = rclpy.create_node("bench_fmss_taker") if takes else node
+    subs = {m: owner.create_subscription(Vector3Stamped, topic, on_fmss(m), reliable_qos(depth),
+                                         raw=True)
             for m, topic in FMSS_TOPICS.items()}
+    if takes:
+        node.create_timer(0.02, take_all)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, reliable_qos(100))
 
     def check_ready():
@@ -160,9 +204,13 @@ def listener(out, ready, depth):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if takes:
+            take_all()
         _write(out, {m: {"stamp_ns": r[0], "recv_ns": r[1], "fmss": r[2]}
                      for m, r in records.items()} | {"diagnostics": diagnostics,
-                                                     "cpu_s": _cpu_s()})
+                                                     "cpu_s": _cpu_s(), "harness": harness})
+        if takes:
+            owner.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
@@ -323,13 +371,17 @@ def main(argv=None):
                    help="estimator only: the node's executor parameter (as shipped: auto)")
     p.add_argument("--variant", choices=("as-shipped", "fmss-only", "gc-freeze"), default="as-shipped",
                    help="estimator only: 'fmss-only' measures a proposal (no conflict topics)")
+    p.add_argument("--harness", choices=("light", "callbacks"), default="light",
+                   help="publisher and listener: 'light' (CDR bytes serialised before the run; "
+                        "FMSS taken every 20 ms with Fast DDS's receive times) or 'callbacks' "
+                        "(an Imu object per message; a Python callback per FMSS)")
     p.add_argument("--breakdown", action="store_true",
                    help="estimator only: also time the pieces of the IMU callback")
     a = p.parse_args(argv)
     if a.role == "publisher":
-        return publisher(a.out, a.duration, a.rate, a.ready, a.depth)
+        return publisher(a.out, a.duration, a.rate, a.ready, a.depth, a.harness)
     if a.role == "listener":
-        return listener(a.out, a.ready, a.depth)
+        return listener(a.out, a.ready, a.depth, a.harness)
     return estimator(a.out, ros_args, a.executor, a.breakdown, a.variant)
 
 

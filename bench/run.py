@@ -24,7 +24,7 @@ import traceback
 if __package__ in (None, ""):  # run as a script: make ``bench`` importable as a package
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from bench.common import failed_case, log, machine_info  # noqa: E402
+from bench.common import cpu_ticks, failed_case, log, machine_info, steal_percent  # noqa: E402
 
 
 CASES = {
@@ -88,6 +88,7 @@ def _run_case(name, quick, index):
     import inspect
 
     function = case_function(name)
+    ticks = cpu_ticks()
     t0 = time.perf_counter()
     try:   # a case that keeps a baseline for the first run only takes run_index
         takes_index = "run_index" in inspect.signature(function).parameters
@@ -96,6 +97,7 @@ def _run_case(name, quick, index):
         traceback.print_exc(file=sys.stderr)
         record = failed_case(name, CASES[name][0], f"{type(exc).__name__}: {exc}")
     record["case_wall_s"] = round(time.perf_counter() - t0, 3)
+    record["cpu_steal_pct"] = steal_percent(ticks, cpu_ticks())
     return record
 
 
@@ -136,7 +138,7 @@ def format_table(doc):
         lines.append(f"{c['name']:30s} {_fmt_s(c.get('ours_s')):>10s} "
                      f"{_fmt_s(c.get('baseline_s')):>10s} {ratio:>9s}  "
                      f"{'yes' if c['met'] else 'NO':4s} {c['target']}")
-        for key in _SHOWN_EXTRAS.get(c["name"], ()):
+        for key in (*_SHOWN_EXTRAS.get(c["name"], ()), "cpu_steal_pct"):
             if c.get(key) is not None:
                 value = c[key]
                 text = f"{value:.4g}" if isinstance(value, float) else str(value)
@@ -167,7 +169,7 @@ def format_markdown(doc):
     for c in doc["cases"]:
         ratio = "-" if c.get("ratio") is None else f"{c['ratio']:.2f}x"
         extras = []
-        for key in _SHOWN_EXTRAS.get(c["name"], ()):
+        for key in (*_SHOWN_EXTRAS.get(c["name"], ()), "cpu_steal_pct"):
             value = c.get(key)
             if value is not None:
                 extras.append(f"{key} {value:.4g}" if isinstance(value, float)
@@ -184,7 +186,7 @@ def _short(value):
 
 _RUN_EXTRAS = {
     "estimator_dds": ("processing_median_ms", "processing_p99_ms", "processing_p999_ms",
-                      "processing_max_ms", "latency_p99_ms", "dropped"),
+                      "processing_max_ms", "latency_p99_ms", "dropped", "cpu_steal_pct"),
 }
 """Case -> values shown per run when a case is repeated (``--repeat``)."""
 

@@ -1,6 +1,8 @@
 """Nonlinear 6-DOF SVC model: integration, independent paths, streaming, bad input (SPEC §2)."""
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from kinetosis_ros.errors import InputError
 from kinetosis_ros.models.frames import HeadInputs, head_inputs_from_body_states
@@ -181,3 +183,27 @@ def test_linear_compiled_pass_equals_scipy_filters_for_batches_and_streams():
     rest = reference.simulate(a.take(slice(half, None)), dt, first.state)
     np.testing.assert_allclose(np.concatenate([first.fmss, rest.fmss]),
                                reference.simulate(a, dt).fmss, rtol=1e-9, atol=1e-14)
+
+
+@settings(max_examples=60, deadline=None)
+@given(stream=st.integers(0, 1), sample=st.integers(0, 99), field=st.sampled_from(
+    ["a_body", "euler_body"]), axis=st.integers(0, 2),
+    value=st.sampled_from([np.nan, np.inf, -np.inf, 1e200]))
+def test_linear_paths_refuse_the_same_bad_sample_anywhere(stream, sample, field, axis, value):
+    """One non-finite value (or one so large that the conflict overflows) anywhere in either
+    stream of a batch: both paths raise InputError, naming the field when it is not finite;
+    never a NaN FMSS."""
+    a, dt = motion_inputs(20.0, duration_s=4.95, seed=3)
+    fields = {f: np.stack([getattr(a, f)] * 2) for f in
+              ("a_head", "omega_head", "gravity_head", "euler_body", "a_body")}
+    fields[field][stream, sample, axis] = value
+    bad = HeadInputs(**fields)
+    match = f"{field} has 1 non-finite" if not np.isfinite(value) else "overflow"
+    for model in (LinearSVC(use_numba=True), LinearSVC(use_numba=False)):
+        if field == "euler_body" and axis == 2 and np.isfinite(value):   # yaw: not read
+            assert np.all(np.isfinite(model.simulate(bad, dt).fmss))
+            continue
+        with pytest.raises(InputError, match=match):
+            model.simulate(bad, dt)
+    fields[field][stream, sample, axis] = getattr(a, field)[sample, axis]   # clean again
+    assert np.all(np.isfinite(LinearSVC(use_numba=True).simulate(HeadInputs(**fields), dt).fmss))

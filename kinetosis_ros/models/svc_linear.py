@@ -18,7 +18,6 @@ Input vector order (Eq. 15): ``u_MS = [a_x a_y a_z (FRD, m/s^2), phi theta psi (
 p q r (FRD, rad/s)]``; state order (Eq. 14): ``v, v_hat, xi1, xi2, z, da_I, dv_I`` (each x y z,
 head frame).
 """
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -352,8 +351,10 @@ def linear_drive_head(a_body, euler_body, params):
 def _linear_fmss_py(a, e, g, Ka, B, A, zi, b_hill, n_hill, P, bl, al, lag, conflict, fmss):
     """One pass per stream: drive (Eq. 16), the three conflict biquads (direct form II
     transposed, as scipy.signal.lfilter), Hill and the severity lag; zi (N, 3, 2) and lag (N, 2)
-    are updated in place.  a, e (N, T, 3) body specific force and Euler angles.  False at the
-    first non-finite input (the outputs and states are then incomplete)."""
+    are updated in place.  a, e (N, T, 3) body specific force and Euler angles.  False when an
+    input was not finite or an output overflowed (the outputs and states are then not to be
+    used): ``x - x`` is 0 for every finite x and NaN otherwise, so one sum per stream, checked
+    at its end, tells it without a branch per sample (six per sample cost ~10 % of the pass)."""
     c = 1.0 - Ka
     ib2 = 1.0 / (b_hill * b_hill)
     square = n_hill == 2.0
@@ -362,10 +363,8 @@ def _linear_fmss_py(a, e, g, Ka, B, A, zi, b_hill, n_hill, P, bl, al, lag, confl
         z10, z11 = zi[j, 1, 0], zi[j, 1, 1]
         z20, z21 = zi[j, 2, 0], zi[j, 2, 1]
         l0, l1 = lag[j, 0], lag[j, 1]
+        not_finite = 0.0   # NaN once anything was not finite
         for k in range(a.shape[1]):
-            for i in range(3):
-                if not (math.isfinite(a[j, k, i]) and math.isfinite(e[j, k, i])):
-                    return False
             d0 = c * a[j, k, 0] - g * e[j, k, 1]
             d1 = -c * a[j, k, 1] - g * e[j, k, 0]
             d2 = -c * a[j, k, 2]
@@ -388,10 +387,14 @@ def _linear_fmss_py(a, e, g, Ka, B, A, zi, b_hill, n_hill, P, bl, al, lag, confl
             l0 = bl[1] * h - al[1] * y + l1
             l1 = bl[2] * h - al[2] * y
             fmss[j, k] = y
+            # the drive holds every input the model reads; yaw (unread) is checked too
+            not_finite += (d0 - d0) + (d1 - d1) + (d2 - d2) + (e[j, k, 2] - e[j, k, 2]) + (s - s)
         zi[j, 0, 0], zi[j, 0, 1] = z00, z01
         zi[j, 1, 0], zi[j, 1, 1] = z10, z11
         zi[j, 2, 0], zi[j, 2, 1] = z20, z21
         lag[j, 0], lag[j, 1] = l0, l1
+        if not_finite != 0.0:
+            return False
     return True
 
 
@@ -399,6 +402,10 @@ _linear_fmss_kernel = njit(cache=True, signature=(
     "b1(f8[:, :, ::1], f8[:, :, ::1], f8, f8, f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8, f8, f8,"
     " f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1])"))(_linear_fmss_py) \
     if numba_installed() else None
+
+
+OVERFLOW = "the linear model's outputs overflow: inputs too large"
+"""The error for finite inputs too large for the model (|conflict| ~1e154 m/s^2 and more)."""
 
 
 @dataclass
@@ -452,6 +459,8 @@ class LinearSVC:
         for i, (b, a) in enumerate(filters):
             conflict[..., i], zf[..., i, :] = signal.lfilter(b, a, drive[..., i], axis=-1, zi=zi[..., i, :])
         fmss, lag = severity_score(conflict, dt, self.params.severity, lag)
+        if not np.isfinite(fmss).all():   # finite inputs, yet |conflict| overflowed its square
+            raise InputError(OVERFLOW)
         return SVCResult(conflict_head=conflict, fmss=fmss, state=LinearSVCState(zf, lag))
 
     def _simulate_fused(self, kernel, inputs, dt, state):
@@ -480,7 +489,7 @@ class LinearSVC:
         if not kernel(a2, e2, p.g_mps2, p.K_a, B, A, zi, sev.b_mps2, sev.n, sev.P, bl, al, lag,
                       conflict, fmss):   # the kernel checks every input is finite
             inputs.check_finite()   # names the bad field and sample
-            raise InputError("inputs are not finite")
+            raise InputError(OVERFLOW)
         return SVCResult(conflict_head=conflict.reshape(a.shape), fmss=fmss.reshape(batch + (T,)),
                          state=LinearSVCState(zi.reshape(batch + (3, 2)),
                                               LagState(lag.reshape(batch + (2,)))))
