@@ -522,6 +522,7 @@ def test_ctrl_c_during_start_up_of_installed_executables_exits_0(graph, tmp_path
 def test_estimator_killed_and_restarted_mid_run_recovers(streaming_graph):
     graph, probe = streaming_graph
     est = graph.procs["kinetosis_estimator"]
+    plant_stale_before = graph.procs["plant_sim"].log().count("no control input")
     est.signal(signal.SIGKILL)
     est.wait(timeout=10)
     t_restart = time.monotonic_ns()
@@ -531,14 +532,24 @@ def test_estimator_killed_and_restarted_mid_run_recovers(streaming_graph):
         return any(mono > t_restart and topic == "/kinetosis/fmss/nonlinear"
                    for mono, topic, _, _ in list(probe.rows))
     probe.wait_for(fmss_again, 60.0, "the restarted estimator's output")
-    # The controller and the plant did not notice: the loop never stopped.
-    controls = [mono for mono, topic, _, _ in list(probe.rows) if topic == "/controls"]
-    gaps = [b - a for a, b in zip(controls, controls[1:])]
-    ok = max(gaps) < 0.5e9 and graph.procs["acah_controller"].poll() is None
+    # The controller and the plant did not notice: the plant never went without control input
+    # for its controls_timeout_s (0.5 s; it would log that and fly neutral controls), the
+    # controller lives, and /controls kept arriving at the probe.  The arrival gap is bounded
+    # loosely (2 s, against a restart of ~4 s): it includes the probe's own scheduling, and on a
+    # loaded 2-core VM the restarting estimator's imports starve the test process too (0.53 s
+    # once in CI, at load 2.7, while the plant noticed nothing).
+    rows = [(mono, stamp) for mono, topic, stamp, _ in list(probe.rows) if topic == "/controls"]
+    arrival_gap = max(b[0] - a[0] for a, b in zip(rows, rows[1:]))
+    stamp_gap = max(b[1] - a[1] for a, b in zip(rows, rows[1:]))
+    plant_noticed = graph.procs["plant_sim"].log().count("no control input") > plant_stale_before
+    ok = (not plant_noticed and arrival_gap < 2e9
+          and graph.procs["acah_controller"].poll() is None)
     record_case("node kill/restart", "estimator SIGKILL + restart", ok, None,
                  f"output back after {(time.monotonic_ns() - t_restart) * 1e-9:.1f} s, "
-                 f"largest /controls gap {max(gaps) * 1e-9:.2f} s, {_load()}")
-    assert ok
+                 f"largest /controls gap {arrival_gap * 1e-9:.2f} s at the probe, "
+                 f"{stamp_gap * 1e-9:.2f} s in its stamps, plant "
+                 f"{'noticed' if plant_noticed else 'never without controls'}, {_load()}")
+    assert ok, graph.procs["plant_sim"].log()
     assert_clean_log(graph.procs["kinetosis_estimator_2"])
 
 
