@@ -410,3 +410,57 @@ def test_close_cuts_stalled_clients_off_within_its_timeout():
     finally:
         for sock in stalled:
             sock.close()
+
+
+def _tcp_nodelay_by_local_port(port):
+    """TCP_NODELAY of this process's connected TCP sockets whose local port is ``port``."""
+    import socket
+
+    found = []
+    for name in os.listdir("/proc/self/fd"):
+        try:
+            sock = socket.fromfd(int(name), socket.AF_INET, socket.SOCK_STREAM)
+        except OSError:
+            continue
+        with sock:
+            try:
+                if sock.getsockname()[1] == port and sock.getpeername():
+                    found.append(sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+            except (OSError, IndexError, TypeError):
+                continue
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs Linux's /proc/self/fd")
+def test_every_served_connection_has_nagle_off():
+    """foxglove-sdk's server leaves Nagle's algorithm on; with delayed ACKs that held 1 kHz IMU
+    frames back up to 40 ms (bench view_ws). Once a client of each protocol has subscribed,
+    every connection the view accepted, on the SDK's port (the direct client's and the front's
+    upstream) and on the front's, sends without delay, and the frames still arrive in full."""
+    n = 20
+    payloads = [Vector3StampedCdr("base_link").encode(_stamped(i), float(i), 0.0, 0.0)
+                for i in range(n)]
+
+    async def scenario(view):
+        readers = [asyncio.ensure_future(sdk_client(view.port, FMSS, n, timeout=60.0)),
+                   asyncio.ensure_future(sdk_client(view.compat_port, FMSS, n, timeout=60.0,
+                                                    subprotocols=(LEGACY_SUBPROTOCOL,)))]
+        deadline = time.monotonic() + 60.0
+        while view.listener.subscriptions < 2:
+            assert time.monotonic() < deadline, f"{view.listener.subscriptions} subscriptions"
+            await asyncio.sleep(0.05)
+        options = {"sdk": _tcp_nodelay_by_local_port(view.port),
+                   "front": _tcp_nodelay_by_local_port(view.compat_port)}
+        await asyncio.sleep(0.3)  # the front's upstream subscription is in place
+        for i, payload in enumerate(payloads):
+            view.publish(FMSS, payload, _stamped(i))
+        return options, await asyncio.gather(*readers)
+
+    with FoxgloveView(channel_specs({FMSS: VECTOR3_STAMPED}), port=0, compat_port=0) as view:
+        options, results = asyncio.run(scenario(view))
+        turned_off = view.listener.nodelay_connections
+    assert len(options["sdk"]) == 2 and len(options["front"]) == 1, options
+    assert all(options["sdk"]) and all(options["front"]), options
+    assert turned_off == 2, turned_off  # the SDK's two; asyncio had set the front's
+    for _, _, messages in results:
+        assert [log for log, _ in messages] == [_stamped(i) for i in range(n)]

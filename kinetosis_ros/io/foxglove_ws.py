@@ -15,7 +15,9 @@
 
 Channels carry the ROS 2 message definition (``ros2msg`` schema, full text with its
 dependencies as ``gendeps`` writes it) and ``cdr`` payloads exactly as received, so the
-Foxglove app decodes them untouched; log times are the messages' own header stamps.
+Foxglove app decodes them untouched; log times are the messages' own header stamps.  Every
+connection, on both ports, has Nagle's algorithm off, as foxglove_bridge's have: a frame leaves
+when it is logged (:func:`set_tcp_nodelay`; asyncio does it for the front's sockets).
 
 Nothing a client does slows the publisher: :meth:`FoxgloveView.publish` never blocks.  The SDK
 keeps at most ``backlog`` messages per client and drops the oldest; the front keeps a bounded
@@ -35,6 +37,8 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import os
+import socket
 import threading
 from dataclasses import dataclass
 
@@ -87,14 +91,61 @@ def _stop_within(stop, timeout_s) -> bool:
     return not thread.is_alive()
 
 
+def set_tcp_nodelay(port: int) -> int:
+    """Turn Nagle's algorithm off on this process's TCP connections accepted on ``port``;
+    how many it turned off (the ones already off are not counted).
+
+    Why: foxglove-sdk (0.30) leaves Nagle on for the connections its server accepts and offers
+    no option.  With Linux's delayed ACKs a stream of small frames then stalls for up to 40 ms
+    at a time: an IMU at 1 kHz reached the client with p99 15-17 ms, in stalls of 25-41 ms
+    (bench ``view_ws``, 2026-12-17).  foxglove_bridge turns it off on every client socket for
+    that reason.  The SDK does not hand out its sockets, so they are found by their local port
+    among this process's descriptors (Linux's /proc/self/fd; elsewhere nothing is changed).
+    """
+    try:
+        names = os.listdir("/proc/self/fd")
+    except OSError:
+        return 0
+    turned_off = 0
+    for name in names:
+        try:
+            if not os.readlink(f"/proc/self/fd/{name}").startswith("socket:"):
+                continue
+            dup = os.dup(int(name))
+        except OSError:  # closed since the listing
+            continue
+        try:
+            sock = socket.socket(fileno=dup)
+        except OSError:
+            os.close(dup)
+            continue
+        with sock:  # closes the duplicate only; the option belongs to the shared socket
+            try:
+                if (sock.family not in (socket.AF_INET, socket.AF_INET6)
+                        or sock.type != socket.SOCK_STREAM or sock.getsockname()[1] != port):
+                    continue
+                sock.getpeername()  # an accepted connection, not the listening socket
+                if not sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY):
+                    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                    turned_off += 1
+            except OSError:
+                continue
+    return turned_off
+
+
 class _SubscribeListener:
-    """foxglove ServerListener: counts subscriptions, sets an event on the first."""
+    """foxglove ServerListener: counts subscriptions, sets an event on the first, and turns
+    Nagle off on the server's connections before the first data frame goes out."""
 
     def __init__(self):
         self.first_subscription = threading.Event()
         self.subscriptions = 0
+        self.port = None  # the SDK server's port, once it listens
+        self.nodelay_connections = 0
 
     def on_subscribe(self, client, channel):
+        if self.port is not None:
+            self.nodelay_connections += set_tcp_nodelay(self.port)
         self.subscriptions += 1
         self.first_subscription.set()
 
@@ -131,6 +182,7 @@ class FoxgloveView:
                                             context=self.context, server_listener=self.listener,
                                             supported_encodings=["cdr"],
                                             message_backlog_size=backlog)
+        self.listener.port = self.server.port
         self.host = host
         self.published = 0
         self.clients_cut_at_close = 0
