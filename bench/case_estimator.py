@@ -97,12 +97,28 @@ def _wait_for_outputs(ready, n, patience_s=10.0, limit_s=120.0):
         time.sleep(0.2)
 
 
+def layout_cpus(layout):
+    """``(estimator, harness)`` CPU lists (taskset form) of a layout; ``shared``: ("", "")."""
+    if layout == "shared":
+        return "", ""
+    if layout != "isolated":
+        raise ValueError(f"layout {layout!r}: 'shared' or 'isolated'")
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        raise RuntimeError("the isolated layout needs two CPUs")
+    return str(cpus[-1]), ",".join(map(str, cpus[:-1]))
+
+
 def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as-shipped",
-              max_batch=None, harness=None):
+              max_batch=None, harness=None, layout="shared"):
     """Start estimator and listener, publish for ``duration_s``; returns the three results.
     ``max_batch``: the node's parameter (None: as shipped); ``harness``: publisher and
-    listener, ``light`` (None) or ``callbacks`` (bench/dds_procs.py)."""
+    listener, ``light`` (None) or ``callbacks`` (bench/dds_procs.py); ``layout``: ``shared``
+    (every process on every CPU) or ``isolated`` (the node on the last CPU by its
+    ``cpu_affinity`` parameter, publisher and listener on the others)."""
     harness = harness or HARNESS
+    node_cpus, harness_cpus = layout_cpus(layout)
+    pin = ["--cpus", harness_cpus] if harness_cpus else []
     from kinetosis_ros.processes import ManagedProcess
 
     domain, lock = reserve_domain_id()
@@ -118,18 +134,19 @@ def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as
                  *(["--breakdown"] if breakdown else []), "--ros-args",
                  "-p", "input_qos:=reliable", "-p", "qos_depth:=20000",
                  "-p", f"sample_rate_hz:={RATE_HZ}", "-p", "max_gap_s:=1.0",
-                 *(["-p", f"max_batch:={max_batch}"] if max_batch else [])],
+                 *(["-p", f"max_batch:={max_batch}"] if max_batch else []),
+                 *(["-p", f"cpu_affinity:='{node_cpus}'"] if node_cpus else [])],
                 env, workdir / "estimator.log", "estimator")
             procs.append(est)
             lis = ManagedProcess([sys.executable, str(PROCS), "listener", str(out["listener"]),
                                   "--ready", str(ready), "--depth", "20000",
-                                  "--harness", harness],
+                                  "--harness", harness, *pin],
                                  env, workdir / "listener.log", "listener")
             procs.append(lis)
             pub = ManagedProcess([sys.executable, str(PROCS), "publisher", str(out["publisher"]),
                                   "--duration", str(duration_s), "--rate", str(RATE_HZ),
                                   "--ready", str(ready), "--depth", "20000",
-                                  "--harness", harness],
+                                  "--harness", harness, *pin],
                                  env, workdir / "publisher.log", "publisher")
             procs.append(pub)
             log(f"estimator: domain {domain}; publishing {duration_s:.0f} s of IMU at "
@@ -160,13 +177,13 @@ def _ms(values_s):
 
 
 def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", max_batch=None,
-            harness=None):
+            harness=None, layout="shared"):
     """One run of the graph: the numbers and the checks of the module docstring."""
     from kinetosis_ros.models.pipeline import fmss_from_imu
 
     with tempfile.TemporaryDirectory(prefix="kinetosis_bench_dds_") as tmp:
         pub, est, lis, domain = run_graph(duration_s, Path(tmp), executor, breakdown, variant,
-                                          max_batch, harness)
+                                          max_batch, harness, layout)
     if "error" in pub:
         raise RuntimeError(pub["error"])
     n = pub["n"]
@@ -236,7 +253,7 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
     ]
     processing, latency = _ms(per_message_s), _ms(latency_s)
     run = {
-        "max_batch": max_batch or "as shipped", "harness": harness or HARNESS, "published": n, "received_fmss": int(uniq.size),
+        "max_batch": max_batch or "as shipped", "harness": harness or HARNESS, "layout": layout, "published": n, "received_fmss": int(uniq.size),
         "dropped": dropped, "duplicates": dup, "unexpected_stamps": extra, "node_counts": counts,
         "met": all(c.ok for c in checks), "failing": [c.what for c in checks if not c.ok],
         **{f"processing_{k}_ms": v for k, v in processing.items()},
@@ -279,21 +296,52 @@ def case_estimator(quick=False, executor="auto", duration_s=None, breakdown=Fals
         log("estimator: baseline, the one-by-one path (max_batch 1)")
         one_by_one, _, _ = measure(duration_s, executor, False, variant, max_batch=1)
     run, checks, p99 = measure(duration_s, executor, breakdown, variant)
-    budget = 1.0 / RATE_HZ
     base_p99 = one_by_one["processing_p99_ms"] * 1e-3 if one_by_one else None
+    return _record(
+        "estimator_dds", run, checks, p99, base_p99,
+        "one-by-one per-message p99 / batched per-message p99 (same run)",
+        "the same for the one-by-one path (max_batch 1)", duration_s, load_at_start,
+        estimator_executor=executor, estimator_variant=variant, one_by_one=one_by_one,
+        one_by_one_processing_p99_ms=one_by_one["processing_p99_ms"] if one_by_one else None,
+        one_by_one_latency_p99_ms=one_by_one["latency_p99_ms"] if one_by_one else None)
+
+
+def case_estimator_isolated(quick=False, duration_s=None, run_index=0, baseline=None):
+    """The node as shipped, on a core of its own: its ``cpu_affinity`` parameter on the last
+    CPU, publisher and listener on the others (:func:`layout_cpus`) -- the layout a real-time
+    node gets on a flight computer.  Baseline (first run of an invocation): the shared layout,
+    the same node, same invocation; ratio = its p99 / this p99."""
+    duration_s = duration_s or (20.0 if quick else 60.0)
+    load_at_start = os.getloadavg()[0]
+    shared = None
+    if baseline if baseline is not None else run_index == 0:
+        log("estimator: baseline, the shared layout (every process on every CPU)")
+        shared, _, _ = measure(duration_s)
+    node_cpus, harness_cpus = layout_cpus("isolated")
+    log(f"estimator: isolated layout: the node on CPU {node_cpus}, the harness on {harness_cpus}")
+    run, checks, p99 = measure(duration_s, layout="isolated")
+    base_p99 = shared["processing_p99_ms"] * 1e-3 if shared else None
+    return _record(
+        "estimator_dds_isolated", run, checks, p99, base_p99,
+        "shared-layout per-message p99 / isolated per-message p99 (same run)",
+        "the same with every process on every CPU (estimator_dds as run there)", duration_s,
+        load_at_start, estimator_cpus=node_cpus, harness_cpus=harness_cpus,
+        shared_layout=shared,
+        shared_processing_p99_ms=shared["processing_p99_ms"] if shared else None,
+        shared_latency_p99_ms=shared["latency_p99_ms"] if shared else None)
+
+
+def _record(name, run, checks, p99, base_p99, ratio_is, baseline_is, duration_s, load_at_start,
+            **extra):
+    budget = 1.0 / RATE_HZ
     return case_result(
-        "estimator_dds", p99, base_p99 if base_p99 else budget,
+        name, p99, base_p99 if base_p99 else budget,
         (base_p99 if base_p99 else budget) / p99 if p99 > 0 else None,
         "no input dropped, processing p99 < 0.5 ms, stamp->FMSS p99 < 5 ms", checks,
-        ratio_definition=("baseline_s / ours_s = one-by-one per-message p99 / batched per-message "
-                          "p99 (same run)" if base_p99 else
+        ratio_definition=(f"baseline_s / ours_s = {ratio_is}" if base_p99 else
                           "baseline_s / ours_s = real-time budget per message / p99 processing"),
         ours_is="p99 of the per-message processing time (wake-up time / its messages) (s)",
-        baseline_is="the same for the one-by-one path (max_batch 1)" if base_p99
-        else "1 / rate (s)",
-        duration_s=duration_s, rate_hz=RATE_HZ, estimator_executor=executor,
-        estimator_variant=variant, one_by_one=one_by_one,
-        one_by_one_processing_p99_ms=one_by_one["processing_p99_ms"] if one_by_one else None,
-        one_by_one_latency_p99_ms=one_by_one["latency_p99_ms"] if one_by_one else None,
+        baseline_is=baseline_is if base_p99 else "1 / rate (s)",
+        duration_s=duration_s, rate_hz=RATE_HZ, **extra,
         load_avg_1min_at_start=load_at_start, load_avg_1min_at_end=os.getloadavg()[0],
         **{k: v for k, v in run.items() if k not in ("met", "failing")})

@@ -377,7 +377,14 @@ def main(argv=None):
                         "(an Imu object per message; a Python callback per FMSS)")
     p.add_argument("--breakdown", action="store_true",
                    help="estimator only: also time the pieces of the IMU callback")
+    p.add_argument("--cpus", default="",
+                   help="publisher and listener: run on these CPUs only (taskset's list form; "
+                        "the isolated layout keeps the estimator's core free of them)")
     a = p.parse_args(argv)
+    if a.cpus:
+        from kinetosis_ros.processes import parse_cpu_list, pin_threads
+
+        pin_threads(parse_cpu_list(a.cpus))   # before rclpy: every thread it starts inherits
     if a.role == "publisher":
         return publisher(a.out, a.duration, a.rate, a.ready, a.depth, a.harness)
     if a.role == "listener":

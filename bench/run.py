@@ -39,6 +39,9 @@ CASES = {
                       "case_score", "case_score"),
     "estimator_dds": ("no input dropped, processing p99 < 0.5 ms, stamp->FMSS p99 < 5 ms",
                       "case_estimator", "case_estimator"),
+    "estimator_dds_isolated": ("the same on a core of its own (cpu_affinity; publisher and "
+                               "listener on the other CPUs)", "case_estimator",
+                               "case_estimator_isolated"),
     "synthesis_robust": ("< 180 s end to end, feasible, lower FMSS than every preset on every "
                          "seed, surrogate within 10 %", "case_synthesis", "case_synthesis"),
     "cabin_12_seats_vs_one": ("12 seats <= 3x the cost of one seat (kinetosis score, 1 h bag)",
@@ -188,6 +191,7 @@ _RUN_EXTRAS = {
     "estimator_dds": ("processing_median_ms", "processing_p99_ms", "processing_p999_ms",
                       "processing_max_ms", "latency_p99_ms", "dropped", "cpu_steal_pct"),
 }
+_RUN_EXTRAS["estimator_dds_isolated"] = _RUN_EXTRAS["estimator_dds"]
 """Case -> values shown per run when a case is repeated (``--repeat``)."""
 
 _SHOWN_EXTRAS = {
@@ -212,6 +216,11 @@ _SHOWN_EXTRAS = {
                       "latency_p99_ms", "latency_p999_ms", "latency_max_ms",
                       "publish_latency_p99_ms", "one_by_one_processing_p99_ms",
                       "one_by_one_latency_p99_ms", "load_avg_1min_at_end"),
+    "estimator_dds_isolated": ("estimator_cpus", "harness_cpus", "dropped",
+                               "processing_median_ms", "processing_p99_ms", "processing_p999_ms",
+                               "processing_max_ms", "processing_cpu_p99_ms", "latency_p99_ms",
+                               "messages_per_wakeup_mean", "shared_processing_p99_ms",
+                               "shared_latency_p99_ms", "load_avg_1min_at_end"),
 }
 
 

@@ -37,6 +37,7 @@ kinetosis_estimator:
     diagnostics_period_s: 1.0
     qos_depth: 1000
     executor: auto             # auto (events unless use_sim_time) | events | single_threaded
+    cpu_affinity: ""           # CPUs for all its threads, taskset form ("1", "2-3"); "" = as started
     cabin_file: ""             # cabin YAML (e.g. config/cabin.yaml): every seat too; "" = none
     seat_period_s: 0.1         # with a cabin or in1: seat/IN1 outputs every this many s of input stamps
 recorder:
@@ -59,3 +60,4 @@ foxglove_view:
     qos_depth: 100
     diagnostics_period_s: 1.0
     executor: auto
+    cpu_affinity: ""           # as for the estimator

@@ -5,7 +5,8 @@
 * :class:`ManagedProcess`: a child in its own process group that is always stopped (SIGINT,
   SIGTERM, SIGKILL);
 * :func:`node_command`: the argv that runs a node module with ROS parameters;
-* :func:`roomy_malloc`: malloc that keeps freed memory during a fleet task (Dask workers).
+* :func:`roomy_malloc`: malloc that keeps freed memory during a fleet task (Dask workers);
+* :func:`pin_threads` (:func:`parse_cpu_list`): every thread of a process on the CPUs given.
 """
 from __future__ import annotations
 
@@ -206,3 +207,54 @@ def roomy_malloc():
         libc.mallopt(_M_MMAP_THRESHOLD, _GLIBC_MMAP_THRESHOLD_DEFAULT)
         libc.mallopt(_M_TRIM_THRESHOLD, int(limit))
         libc.malloc_trim(0)
+
+
+# --------------------------------------------------------------------------------------------
+# CPU affinity: a core kept for a real-time node
+# --------------------------------------------------------------------------------------------
+MAX_CPUS = 8192
+"""Linux's largest CPU count (NR_CPUS); a list naming a higher CPU is refused, not expanded."""
+
+
+def parse_cpu_list(text) -> frozenset[int]:
+    """CPUs in taskset's / cpuset's list form (``"1"``, ``"0,2-3"``); empty or blank: none.
+
+    Raises ValueError naming the part it cannot read (a range that runs backwards included)."""
+    cpus = set()
+    for part in str(text).replace(" ", "").split(","):
+        if not part:
+            continue
+        first, sep, last = part.partition("-")
+        if not (first.isdecimal() and first.isascii()
+                and (not sep or last.isdecimal() and last.isascii())):
+            raise ValueError(f"{part!r} is not a CPU number or a range such as 2-3")
+        low, high = int(first), int(last) if sep else int(first)
+        if high < low:
+            raise ValueError(f"{part!r}: the range runs backwards")
+        if high >= MAX_CPUS:
+            raise ValueError(f"{part!r}: CPU numbers end at {MAX_CPUS - 1}")
+        cpus.update(range(low, high + 1))
+    return frozenset(cpus)
+
+
+def pin_threads(cpus) -> frozenset[int]:
+    """Run every thread of this process, and every thread it starts later, on ``cpus`` only.
+
+    Why every thread: ``os.sched_setaffinity(0, ...)`` moves the calling thread alone, and a
+    node's DDS threads exist by the time its parameters are read; later threads inherit the
+    affinity of the thread that starts them.  Raises ValueError when ``cpus`` is empty or names
+    a CPU this process may not use (a container's cpuset, a ``taskset`` it was started under);
+    returns the set applied.  Linux only (``/proc/self/task``): elsewhere ValueError."""
+    cpus = frozenset(int(c) for c in cpus)
+    if not hasattr(os, "sched_setaffinity") or not os.path.isdir("/proc/self/task"):
+        raise ValueError("CPU affinity needs Linux (sched_setaffinity, /proc/self/task)")
+    allowed = os.sched_getaffinity(0)
+    if not cpus or not cpus <= allowed:
+        raise ValueError(f"CPUs {sorted(cpus)}: this process may run on CPUs {sorted(allowed)}")
+    os.sched_setaffinity(0, cpus)   # first: threads started meanwhile inherit it
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except ProcessLookupError:   # a thread that ended since the listing
+            continue
+    return cpus

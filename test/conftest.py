@@ -72,7 +72,7 @@ PARALLEL_FILES = {
     "test_models_intervals.py", "test_models_iso2631.py", "test_models_jit.py",
     "test_models_linear.py", "test_models_live_estimator.py", "test_models_nonlinear.py",
     "test_models_online.py", "test_models_streaming.py", "test_score_cabin.py",
-    "test_simulate_cli.py",
+    "test_processes.py", "test_simulate_cli.py",
 }
 
 

@@ -3,6 +3,8 @@
 The expected FMSS always comes from the other path: the core models run once over the whole
 array (kinetosis_ros.models.pipeline.fmss_from_imu).
 """
+import os
+
 import numpy as np
 import pytest
 
@@ -152,3 +154,61 @@ def test_estimator_odometry_input_over_dds_matches_imu_path(ros_processes, rclpy
     offline = fmss_from_imu(s, w, q, DT).fmss
     np.testing.assert_allclose([fmss[int(k)] for k in stamps], offline, rtol=1e-9, atol=1e-15)
     node.destroy_node()
+
+
+def _threads_cpus(pid):
+    """{thread id: Cpus_allowed_list} of every thread of process ``pid`` (Linux /proc)."""
+    from pathlib import Path
+
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            status = (task / "status").read_text()
+        except OSError:   # the thread ended
+            continue
+        out[task.name] = next(line.split(":", 1)[1].strip() for line in status.splitlines()
+                              if line.startswith("Cpus_allowed_list:"))
+    return out
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs Linux and two CPUs to tell a pinned node from one that is not")
+def test_cpu_affinity_puts_every_thread_of_the_node_on_its_cpu(estimator_feed):
+    """``cpu_affinity`` (the real-time layout, docs/bench.md) pins every thread of the node --
+    DDS's, which exist before the parameter is read, and the executor's, started after -- and
+    the node still computes what the offline core does."""
+    from kinetosis_ros.io.ros_messages import stamp_to_ns
+
+    cpu = max(os.sched_getaffinity(0))
+    feed = estimator_feed("test_imu_pinned", cpu_affinity=f"'{cpu}'")
+    n = 300
+    stamps, s, w, q = pitch_and_heave_motion(n)
+    fmss = {}
+    feed.collect("kinetosis/fmss/nonlinear",
+                 lambda m: fmss.__setitem__(stamp_to_ns(m.header.stamp), m.vector.x))
+    feed.publish(stamps, s, w, q)
+    assert feed.spin_until(lambda: len(fmss) >= n, 60.0), feed.process.log()
+    assert f"every thread on CPU(s) {cpu}" in feed.process.log()
+    threads = _threads_cpus(feed.process.pid)
+    assert len(threads) > 2, threads   # the main thread, DDS's, the executor's
+    assert set(threads.values()) == {str(cpu)}, threads
+    offline = fmss_from_imu(s, w, q, DT).fmss
+    np.testing.assert_allclose([fmss[int(t)] for t in stamps], offline, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("node", ["kinetosis_estimator", "foxglove_view"])
+@pytest.mark.parametrize("param, says", [("cpu_affinity:='999'", "may run on CPUs"),
+                                         ("cpu_affinity:='1-0'", "runs backwards"),
+                                         ("cpu_affinity:='one'", "not a CPU number"),
+                                         ("executor:=fast", "choose from")])
+def test_a_cpu_affinity_or_executor_it_cannot_use_stops_the_node_with_exit_2(
+        node, param, says, ros_processes):
+    """The two nodes that spin at a high rate share these parameters (lifecycle's
+    declare_spinning); a value they cannot use is refused at start, never a traceback."""
+    proc = ros_processes.python_module(f"kinetosis_ros.nodes.{node}", "--ros-args", "-p", param,
+                                       "-p", "port:=0", name=node) if node == "foxglove_view" \
+        else ros_processes.python_module(f"kinetosis_ros.nodes.{node}", "--ros-args", "-p",
+                                         param, name=node)
+    assert proc.wait(60.0) == 2, proc.log()
+    log = proc.log()
+    assert param.split(":=")[0] in log and says in log and "Traceback" not in log, log

@@ -21,6 +21,7 @@ Parameters (descriptors; ``--ros-args -p name:=value`` or a params file):
 ``qos_depth``              100            depth of the best-effort subscriptions
 ``diagnostics_period_s``   1.0            period of the ``/diagnostics`` status
 ``executor``               ``auto``       see nodes/lifecycle.py
+``cpu_affinity``           ``''``         CPUs of all its threads (taskset form; '' = as started)
 =========================  =============  ===================================================
 """
 from __future__ import annotations
@@ -32,7 +33,7 @@ from rclpy.node import Node
 
 from kinetosis_ros import contract
 from kinetosis_ros.errors import InputError
-from kinetosis_ros.nodes.parameters import declare
+from kinetosis_ros.nodes.parameters import declare, declare_spinning
 
 STATUS_NAME = "foxglove_view"
 
@@ -41,7 +42,6 @@ class FoxgloveViewNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__("foxglove_view", **node_kwargs)
         from kinetosis_ros.io.foxglove_ws import DEFAULT_BACKLOG, DEFAULT_PORT, channel_specs
-        from kinetosis_ros.nodes.lifecycle import EXECUTORS
         from kinetosis_ros.nodes.qos import sensor_qos
 
         host = declare(self, "host", "127.0.0.1", "bind address (0.0.0.0: every interface)")
@@ -56,7 +56,7 @@ class FoxgloveViewNode(Node):
                         low=1, high=100_000)
         period = declare(self, "diagnostics_period_s", 1.0, "period of /diagnostics, s",
                          low=0.05, high=3600.0)
-        self.executor_kind = declare(self, "executor", "auto", f"one of {EXECUTORS}")
+        self.cpus = declare_spinning(self)   # executor, cpu_affinity
         wanted = self._topics([t for t in topics if t])
         self.specs = channel_specs(wanted)
         self.view = self._start_view(host, port, compat, backlog)

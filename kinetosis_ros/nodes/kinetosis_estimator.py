@@ -11,6 +11,7 @@ docs/faults.md), which runs them as one batch through the compiled kernel and ha
 back here in sample order: the same messages, stamps and order as one message per callback
 (``max_batch`` 1; tested equal).  ``fmss_warn``, ``fmss_error``, ``publish_every`` and
 ``batch_size`` take effect when set on the running node; every other parameter is read-only.
+``cpu_affinity`` keeps a core for the node (nodes/parameters.py ``declare_spinning``).
 """
 from __future__ import annotations
 
@@ -29,8 +30,8 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
     from kinetosis_ros.models.live_estimator import (LiveEstimator, check_thresholds,
                                                      in1_messages, seat_messages, split_models)
     from kinetosis_ros.models.streaming import StreamingEstimator
-    from kinetosis_ros.nodes.lifecycle import EXECUTORS, run_node
-    from kinetosis_ros.nodes.parameters import declare, setter
+    from kinetosis_ros.nodes.lifecycle import run_node
+    from kinetosis_ros.nodes.parameters import declare, declare_spinning, setter
     from kinetosis_ros.nodes.qos import qos_named, reliable_qos
 
 
@@ -74,12 +75,7 @@ class KinetosisEstimator(Node):
                                   apply=setter(self, "fmss_error", lambda v: check_thresholds(
                                       self.fmss_warn, v, "fmss_error")))
         check_thresholds(self.fmss_warn, self.fmss_error)
-        self.executor_kind = declare(
-            self, "executor", "auto", "executor that spins the node: 'events' (rclpy's C++ "
-            "events executor, least CPU per message), 'single_threaded', or 'auto' = events "
-            "unless use_sim_time (its timers do not follow /clock)")
-        if self.executor_kind not in EXECUTORS:
-            raise InputError(f"executor {self.executor_kind!r}: choose from {EXECUTORS}")
+        self.cpus = declare_spinning(self)   # executor, cpu_affinity
         self.frame_id = declare(self, "imu_frame_id", FRAME_BODY, "frame_id the IMU samples "
                                 "must have (base_link = head frame); others are used as if in "
                                 "it, counted and diagnosed (no tf2); '' accepts any")

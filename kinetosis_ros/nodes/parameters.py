@@ -46,6 +46,38 @@ def declare(node, name, default, description, *, low=None, high=None, step=None,
     return value
 
 
+def declare_spinning(node):
+    """The ``executor`` and ``cpu_affinity`` parameters of a node that runs at a high rate (the
+    estimator, the view): sets ``node.executor_kind`` (for ``lifecycle.run_node``), puts every thread
+    of the process on the CPUs asked for, and returns them (None: as started).
+
+    ``cpu_affinity`` in taskset's list form keeps a core for the node -- the real-time layout,
+    with the other processes kept off that core (``taskset``, cpusets): the estimator's 1 kHz
+    tail, bench/ case ``estimator_dds_isolated``.  Bad values are refused (InputError: exit 2).
+    """
+    from kinetosis_ros.nodes.lifecycle import EXECUTORS
+    from kinetosis_ros.processes import parse_cpu_list, pin_threads
+
+    node.executor_kind = declare(
+        node, "executor", "auto", "executor that spins the node: 'events' (rclpy's C++ events "
+        "executor, least CPU per message), 'single_threaded', or 'auto' = events unless "
+        "use_sim_time (its timers do not follow /clock)")
+    if node.executor_kind not in EXECUTORS:
+        raise InputError(f"executor {node.executor_kind!r}: choose from {EXECUTORS}")
+    cpu_list = declare(node, "cpu_affinity", "", "CPUs every thread of the node runs on, in "
+                       "taskset's list form ('1', '2-3'): a core kept for the node, the other "
+                       "processes kept off it (taskset, cpusets); '' = as started")
+    try:
+        cpus = parse_cpu_list(cpu_list)
+        if not cpus:
+            return None
+        cpus = pin_threads(cpus)
+    except ValueError as exc:
+        raise InputError(f"cpu_affinity {cpu_list!r}: {exc}") from None
+    node.get_logger().info(f"every thread on CPU(s) {','.join(map(str, sorted(cpus)))}")
+    return cpus
+
+
 def setter(obj, attribute, check=None):
     """An ``apply`` that stores the new value in ``obj.<attribute>``, after ``check(value)``
     (which raises InputError to refuse it)."""
