@@ -253,7 +253,8 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
     ]
     processing, latency = _ms(per_message_s), _ms(latency_s)
     run = {
-        "max_batch": max_batch or "as shipped", "harness": harness or HARNESS, "layout": layout, "published": n, "received_fmss": int(uniq.size),
+        "max_batch": max_batch or "as shipped", "harness": harness or HARNESS, "layout": layout,
+        "published": n, "received_fmss": int(uniq.size),
         "dropped": dropped, "duplicates": dup, "unexpected_stamps": extra, "node_counts": counts,
         "met": all(c.ok for c in checks), "failing": [c.what for c in checks if not c.ok],
         **{f"processing_{k}_ms": v for k, v in processing.items()},

@@ -24,14 +24,16 @@ def _taskset_form(cpus):
     return ",".join(str(r[0]) if len(r) == 1 else f"{r[0]}-{r[-1]}" for r in parts)
 
 
-@pytest.mark.parametrize("text, cpus", [("", set()), (" ", set()), ("1", {1}), ("0,2-3", {0, 2, 3}),
-                                        ("3-3", {3}), ("0, 1", {0, 1}), ("2,2", {2}), ("1,", {1})])
+@pytest.mark.parametrize("text, cpus", [("", set()), (" ", set()), ("1", {1}),
+                                        ("0,2-3", {0, 2, 3}), ("3-3", {3}), ("0, 1", {0, 1}),
+                                        ("2,2", {2}), ("1,", {1})])
 def test_the_list_form_reads_as_taskset_does(text, cpus):
     assert parse_cpu_list(text) == cpus
 
 
-@pytest.mark.parametrize("text, says", [("0-99999999999", "end at 8191"), ("2-1", "backwards"),
-                                        ("-1", "not a CPU"), ("1-", "not a CPU"), ("a", "not a CPU"),
+@pytest.mark.parametrize("text, says", [("0-99999999999", "end at 8191"),
+                                        ("2-1", "backwards"), ("-1", "not a CPU"),
+                                        ("1-", "not a CPU"), ("a", "not a CPU"),
                                         ("\u0663", "not a CPU")])
 def test_a_list_it_cannot_read_says_which_part(text, says):
     with pytest.raises(ValueError, match=says):
@@ -67,7 +69,7 @@ print(json.dumps(cpus))
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
-                    reason="needs Linux and two CPUs to tell a pinned process from one that is not")
+                    reason="needs Linux and two CPUs to tell pinned from unpinned")
 def test_pin_threads_moves_the_threads_already_running_and_the_ones_started_after():
     cpu = max(os.sched_getaffinity(0))
     out = subprocess.run([sys.executable, "-c", PIN_CHILD, str(cpu)], capture_output=True,

@@ -48,8 +48,8 @@ def declare(node, name, default, description, *, low=None, high=None, step=None,
 
 def declare_spinning(node):
     """The ``executor`` and ``cpu_affinity`` parameters of a node that runs at a high rate (the
-    estimator, the view): sets ``node.executor_kind`` (for ``lifecycle.run_node``), puts every thread
-    of the process on the CPUs asked for, and returns them (None: as started).
+    estimator, the view): sets ``node.executor_kind`` (for ``lifecycle.run_node``), puts every
+    thread of the process on the CPUs asked for, and returns them (None: as started).
 
     ``cpu_affinity`` in taskset's list form keeps a core for the node -- the real-time layout,
     with the other processes kept off that core (``taskset``, cpusets): the estimator's 1 kHz
