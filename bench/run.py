@@ -191,8 +191,8 @@ _RUN_EXTRAS = {
     "estimator_dds": ("processing_median_ms", "processing_p99_ms", "processing_p999_ms",
                       "processing_max_ms", "latency_p99_ms", "dropped", "cpu_steal_pct"),
 }
-_RUN_EXTRAS["estimator_dds_isolated"] = _RUN_EXTRAS["estimator_dds"]
 """Case -> values shown per run when a case is repeated (``--repeat``)."""
+_RUN_EXTRAS["estimator_dds_isolated"] = _RUN_EXTRAS["estimator_dds"]
 
 _SHOWN_EXTRAS = {
     "nonlinear_vs_solve_ivp": ("realtime_factor", "fmss_max_abs_diff", "conflict_max_abs_diff_mps2",
