@@ -110,12 +110,13 @@ def layout_cpus(layout):
 
 
 def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as-shipped",
-              max_batch=None, harness=None, layout="shared"):
+              max_batch=None, harness=None, layout="shared", busy_poll=False):
     """Start estimator and listener, publish for ``duration_s``; returns the three results.
     ``max_batch``: the node's parameter (None: as shipped); ``harness``: publisher and
     listener, ``light`` (None) or ``callbacks`` (bench/dds_procs.py); ``layout``: ``shared``
     (every process on every CPU) or ``isolated`` (the node on the last CPU by its
-    ``cpu_affinity`` parameter, publisher and listener on the others)."""
+    ``cpu_affinity`` parameter, publisher and listener on the others); ``busy_poll``: the node's
+    parameter."""
     harness = harness or HARNESS
     node_cpus, harness_cpus = layout_cpus(layout)
     pin = ["--cpus", harness_cpus] if harness_cpus else []
@@ -135,7 +136,8 @@ def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as
                  "-p", "input_qos:=reliable", "-p", "qos_depth:=20000",
                  "-p", f"sample_rate_hz:={RATE_HZ}", "-p", "max_gap_s:=1.0",
                  *(["-p", f"max_batch:={max_batch}"] if max_batch else []),
-                 *(["-p", f"cpu_affinity:='{node_cpus}'"] if node_cpus else [])],
+                 *(["-p", f"cpu_affinity:='{node_cpus}'"] if node_cpus else []),
+                 *(["-p", "busy_poll:=true"] if busy_poll else [])],
                 env, workdir / "estimator.log", "estimator")
             procs.append(est)
             lis = ManagedProcess([sys.executable, str(PROCS), "listener", str(out["listener"]),
@@ -177,13 +179,13 @@ def _ms(values_s):
 
 
 def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", max_batch=None,
-            harness=None, layout="shared"):
+            harness=None, layout="shared", busy_poll=False):
     """One run of the graph: the numbers and the checks of the module docstring."""
     from kinetosis_ros.models.pipeline import fmss_from_imu
 
     with tempfile.TemporaryDirectory(prefix="kinetosis_bench_dds_") as tmp:
         pub, est, lis, domain = run_graph(duration_s, Path(tmp), executor, breakdown, variant,
-                                          max_batch, harness, layout)
+                                          max_batch, harness, layout, busy_poll)
     if "error" in pub:
         raise RuntimeError(pub["error"])
     n = pub["n"]
@@ -254,6 +256,7 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
     processing, latency = _ms(per_message_s), _ms(latency_s)
     run = {
         "max_batch": max_batch or "as shipped", "harness": harness or HARNESS, "layout": layout,
+        "busy_poll": busy_poll,
         "published": n, "received_fmss": int(uniq.size),
         "dropped": dropped, "duplicates": dup, "unexpected_stamps": extra, "node_counts": counts,
         "met": all(c.ok for c in checks), "failing": [c.what for c in checks if not c.ok],
@@ -330,6 +333,35 @@ def case_estimator_isolated(quick=False, duration_s=None, run_index=0, baseline=
         shared_layout=shared,
         shared_processing_p99_ms=shared["processing_p99_ms"] if shared else None,
         shared_latency_p99_ms=shared["latency_p99_ms"] if shared else None)
+
+
+def case_estimator_realtime(quick=False, duration_s=None, run_index=0, baseline=None):
+    """The real-time layout: the node on a core of its own (``cpu_affinity``, as
+    :func:`case_estimator_isolated`) that it never gives up (``busy_poll``: its executor polled,
+    never blocking), so that no message finds the CPU halted and its caches cold -- on a VM
+    whose idle vCPUs halt (this machine: ``cpuidle_haltpoll`` with ``guest_halt_poll_ns=0``), a
+    wake-up from a halt costs more than the message's work.  The price: that core at 100 %.
+    Baseline (first run of an invocation): the same layout without ``busy_poll``, same
+    invocation; ratio = its p99 / this p99."""
+    duration_s = duration_s or (20.0 if quick else 60.0)
+    load_at_start = os.getloadavg()[0]
+    isolated = None
+    if baseline if baseline is not None else run_index == 0:
+        log("estimator: baseline, the isolated layout without busy_poll")
+        isolated, _, _ = measure(duration_s, layout="isolated")
+    node_cpus, harness_cpus = layout_cpus("isolated")
+    log(f"estimator: real-time layout: the node polling on CPU {node_cpus}, the harness on "
+        f"{harness_cpus}")
+    run, checks, p99 = measure(duration_s, layout="isolated", busy_poll=True)
+    base_p99 = isolated["processing_p99_ms"] * 1e-3 if isolated else None
+    return _record(
+        "estimator_dds_realtime", run, checks, p99, base_p99,
+        "isolated per-message p99 without busy_poll / with it (same run)",
+        "the same layout without busy_poll (estimator_dds_isolated as run there)", duration_s,
+        load_at_start, estimator_cpus=node_cpus, harness_cpus=harness_cpus,
+        isolated_layout=isolated,
+        isolated_processing_p99_ms=isolated["processing_p99_ms"] if isolated else None,
+        isolated_latency_p99_ms=isolated["latency_p99_ms"] if isolated else None)
 
 
 def _record(name, run, checks, p99, base_p99, ratio_is, baseline_is, duration_s, load_at_start,

@@ -198,9 +198,12 @@ def listener(out, ready, depth, harness="light"):
     try:
         # The harness must stay light so that its own backlog does not add to the latency
         # measured: rclpy's C++ events executor where it exists.
-        from kinetosis_ros.nodes.lifecycle import make_executor, spin
+        from kinetosis_ros.nodes.lifecycle import Lifecycle, make_executor
 
-        spin(node, make_executor(node, "events")[0])
+        executor = make_executor(node, "events")[0]
+        executor.add_node(node)
+        while rclpy.ok(context=node.context):   # rclpy's signal handling: Ctrl-C ends it
+            executor.spin_once(timeout_sec=Lifecycle.SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -38,6 +38,7 @@ kinetosis_estimator:
     qos_depth: 1000
     executor: auto             # auto (events unless use_sim_time) | events | single_threaded
     cpu_affinity: ""           # CPUs for all its threads, taskset form ("1", "2-3"); "" = as started
+    busy_poll: false           # true: never block waiting for input (a CPU at 100 %; with cpu_affinity)
     cabin_file: ""             # cabin YAML (e.g. config/cabin.yaml): every seat too; "" = none
     seat_period_s: 0.1         # with a cabin or in1: seat/IN1 outputs every this many s of input stamps
 recorder:
@@ -61,3 +62,4 @@ foxglove_view:
     diagnostics_period_s: 1.0
     executor: auto
     cpu_affinity: ""           # as for the estimator
+    busy_poll: false           # as for the estimator

@@ -194,21 +194,66 @@ def test_cpu_affinity_puts_every_thread_of_the_node_on_its_cpu(estimator_feed):
     assert set(threads.values()) == {str(cpu)}, threads
     offline = fmss_from_imu(s, w, q, DT).fmss
     np.testing.assert_allclose([fmss[int(t)] for t in stamps], offline, rtol=1e-9, atol=1e-12)
+    # Without busy_poll the node sleeps while no input comes (the contrast to the test below).
+    assert _idle_cpu_fraction(feed.process.pid) < 0.3
+
+
+def _idle_cpu_fraction(pid, wall_s=2.0):
+    """CPU time of process ``pid`` (all its threads, /proc) over ``wall_s`` of wall time, as a
+    fraction of one CPU."""
+    import time
+    from pathlib import Path
+
+    def cpu_s():
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")   # utime, stime
+
+    c0, t0 = cpu_s(), time.monotonic()
+    time.sleep(wall_s)
+    return (cpu_s() - c0) / (time.monotonic() - t0)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs Linux and two CPUs to keep one for the polling node")
+def test_busy_poll_polls_on_its_cpu_and_computes_the_same(estimator_feed):
+    """``busy_poll`` with ``cpu_affinity`` (the real-time layout, bench/ case
+    ``estimator_dds_realtime``): the executor is polled, so the node keeps its CPU busy even
+    without input -- it never sleeps -- and still computes what the offline core does."""
+    from kinetosis_ros.io.ros_messages import stamp_to_ns
+
+    cpu = max(os.sched_getaffinity(0))
+    feed = estimator_feed("test_imu_polled", cpu_affinity=f"'{cpu}'", busy_poll="true")
+    n = 300
+    stamps, s, w, q = pitch_and_heave_motion(n)
+    fmss = {}
+    feed.collect("kinetosis/fmss/nonlinear",
+                 lambda m: fmss.__setitem__(stamp_to_ns(m.header.stamp), m.vector.x))
+    feed.publish(stamps, s, w, q)
+    assert feed.spin_until(lambda: len(fmss) >= n, 60.0), feed.process.log()
+    log = feed.process.log()
+    assert "spinning with the single_threaded executor" in log, log   # auto: the one that polls
+    assert set(_threads_cpus(feed.process.pid).values()) == {str(cpu)}
+    assert _idle_cpu_fraction(feed.process.pid) > 0.6     # polling with no input at all
+    offline = fmss_from_imu(s, w, q, DT).fmss
+    np.testing.assert_allclose([fmss[int(t)] for t in stamps], offline, rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("node", ["kinetosis_estimator", "foxglove_view"])
 @pytest.mark.parametrize("param, says", [("cpu_affinity:='999'", "may run on CPUs"),
                                          ("cpu_affinity:='1-0'", "runs backwards"),
                                          ("cpu_affinity:='one'", "not a CPU number"),
-                                         ("executor:=fast", "choose from")])
+                                         ("executor:=fast", "choose from"),
+                                         ("busy_poll:=true|executor:=events",
+                                          "busy_poll needs executor")])
 def test_a_cpu_affinity_or_executor_it_cannot_use_stops_the_node_with_exit_2(
         node, param, says, ros_processes):
     """The two nodes that spin at a high rate share these parameters (lifecycle's
     declare_spinning); a value they cannot use is refused at start, never a traceback."""
-    proc = ros_processes.python_module(f"kinetosis_ros.nodes.{node}", "--ros-args", "-p", param,
-                                       "-p", "port:=0", name=node) if node == "foxglove_view" \
-        else ros_processes.python_module(f"kinetosis_ros.nodes.{node}", "--ros-args", "-p",
-                                         param, name=node)
+    params = [arg for p in param.split("|") for arg in ("-p", p)]
+    if node == "foxglove_view":
+        params += ["-p", "port:=0"]
+    proc = ros_processes.python_module(f"kinetosis_ros.nodes.{node}", "--ros-args", *params,
+                                       name=node)
     assert proc.wait(60.0) == 2, proc.log()
     log = proc.log()
     assert param.split(":=")[0] in log and says in log and "Traceback" not in log, log

@@ -50,9 +50,9 @@ def make_executor(node, kind="single_threaded"):
 
     if kind not in EXECUTORS:
         raise ValueError(f"executor {kind!r}: choose from {EXECUTORS}")
-    if kind == "auto":
+    if kind == "auto":   # the events executor can neither follow /clock nor poll
         sim_time = node.get_parameter("use_sim_time").value
-        kind = "single_threaded" if sim_time else "events"
+        kind = "single_threaded" if sim_time or getattr(node, "busy_poll", False) else "events"
     if kind == "events":
         try:
             from rclpy.experimental.events_executor import EventsExecutor
@@ -75,6 +75,7 @@ class Lifecycle:
         self.node = node
         self.executor = executor
         self.flag = flag        # StopSignals
+        self.busy_poll = bool(getattr(node, "busy_poll", False))   # its busy_poll parameter
 
     @property
     def stopped_at(self):
@@ -94,7 +95,13 @@ class Lifecycle:
         return self.flag is not None and self.flag.stopped
 
     def spin_once(self, timeout_s=SPIN_TIMEOUT_S):
-        self.executor.spin_once(timeout_sec=timeout_s)
+        """Wait for work at most ``timeout_s`` and do it; polling without a wait, if busy."""
+        if not self.busy_poll:
+            self.executor.spin_once(timeout_sec=timeout_s)
+            return
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.0)
 
     def spin_until(self, stop, timeout_s=SPIN_TIMEOUT_S):
         """Spin (waits of at most ``timeout_s``) until ``stop()``, a signal, or the context
@@ -115,20 +122,6 @@ class Lifecycle:
             now = count()
             if now != last:
                 last, quiet_since = now, time.monotonic()
-
-
-def spin(node, executor):
-    """Spin ``node`` until its context shuts down (rclpy's default signal handling: for
-    harnesses that are not nodes of the package, e.g. bench/dds_procs.py's listener), in the
-    short waits of :class:`Lifecycle`."""
-    import rclpy
-
-    executor.add_node(node)
-    try:
-        while rclpy.ok(context=node.context):
-            executor.spin_once(timeout_sec=Lifecycle.SPIN_TIMEOUT_S)
-    finally:
-        executor.remove_node(node)
 
 
 def run_node(node_class, args=None, *, stop=None, drain=None):

@@ -47,13 +47,16 @@ def declare(node, name, default, description, *, low=None, high=None, step=None,
 
 
 def declare_spinning(node):
-    """The ``executor`` and ``cpu_affinity`` parameters of a node that runs at a high rate (the
-    estimator, the view): sets ``node.executor_kind`` (for ``lifecycle.run_node``), puts every
-    thread of the process on the CPUs asked for, and returns them (None: as started).
+    """The ``executor``, ``busy_poll`` and ``cpu_affinity`` parameters of a node that runs at a
+    high rate (the estimator, the view): sets ``node.executor_kind`` and ``node.busy_poll`` (for
+    ``lifecycle.run_node``), puts every thread of the process on the CPUs asked for, and returns
+    them (None: as started).
 
     ``cpu_affinity`` in taskset's list form keeps a core for the node -- the real-time layout,
     with the other processes kept off that core (``taskset``, cpusets): the estimator's 1 kHz
-    tail, bench/ case ``estimator_dds_isolated``.  Bad values are refused (InputError: exit 2).
+    tail, bench/ case ``estimator_dds_isolated``; with ``busy_poll`` the thread never sleeps, so a
+    message never finds the CPU halted and its caches cold (case ``estimator_dds_realtime``).
+    Bad values are refused (InputError: exit 2).
     """
     from kinetosis_ros.nodes.lifecycle import EXECUTORS
     from kinetosis_ros.processes import parse_cpu_list, pin_threads
@@ -64,12 +67,24 @@ def declare_spinning(node):
         "use_sim_time (its timers do not follow /clock)")
     if node.executor_kind not in EXECUTORS:
         raise InputError(f"executor {node.executor_kind!r}: choose from {EXECUTORS}")
+    node.busy_poll = declare(
+        node, "busy_poll", False, "never block waiting for input: the executor is polled, so "
+        "the node's thread keeps its CPU and its caches (with cpu_affinity: the real-time "
+        "layout; one CPU at 100 %); needs executor single_threaded or auto")
+    if node.busy_poll and node.executor_kind == "events":
+        # rclpy's events executor waits inside spin_once(0) (~90 us a call at ~40 % CPU,
+        # measured 2026-12-17): it cannot poll, and would be busy_poll in name only.
+        raise InputError("busy_poll needs executor 'single_threaded' or 'auto': the events "
+                         "executor waits inside a zero-timeout spin")
     cpu_list = declare(node, "cpu_affinity", "", "CPUs every thread of the node runs on, in "
                        "taskset's list form ('1', '2-3'): a core kept for the node, the other "
                        "processes kept off it (taskset, cpusets); '' = as started")
     try:
         cpus = parse_cpu_list(cpu_list)
         if not cpus:
+            if node.busy_poll:
+                node.get_logger().warning("busy_poll without cpu_affinity: the node keeps a "
+                                          "CPU busy that the other processes share")
             return None
         cpus = pin_threads(cpus)
     except ValueError as exc:
