@@ -315,24 +315,11 @@ def case_estimator_isolated(quick=False, duration_s=None, run_index=0, baseline=
     CPU, publisher and listener on the others (:func:`layout_cpus`) -- the layout a real-time
     node gets on a flight computer.  Baseline (first run of an invocation): the shared layout,
     the same node, same invocation; ratio = its p99 / this p99."""
-    duration_s = duration_s or (20.0 if quick else 60.0)
-    load_at_start = os.getloadavg()[0]
-    shared = None
-    if baseline if baseline is not None else run_index == 0:
-        log("estimator: baseline, the shared layout (every process on every CPU)")
-        shared, _, _ = measure(duration_s)
-    node_cpus, harness_cpus = layout_cpus("isolated")
-    log(f"estimator: isolated layout: the node on CPU {node_cpus}, the harness on {harness_cpus}")
-    run, checks, p99 = measure(duration_s, layout="isolated")
-    base_p99 = shared["processing_p99_ms"] * 1e-3 if shared else None
-    return _record(
-        "estimator_dds_isolated", run, checks, p99, base_p99,
-        "shared-layout per-message p99 / isolated per-message p99 (same run)",
-        "the same with every process on every CPU (estimator_dds as run there)", duration_s,
-        load_at_start, estimator_cpus=node_cpus, harness_cpus=harness_cpus,
-        shared_layout=shared,
-        shared_processing_p99_ms=shared["processing_p99_ms"] if shared else None,
-        shared_latency_p99_ms=shared["latency_p99_ms"] if shared else None)
+    return _pinned_case(
+        "estimator_dds_isolated", quick, duration_s, run_index, baseline, "shared",
+        {}, "the shared layout (every process on every CPU)", {"layout": "isolated"},
+        "isolated layout: the node", "shared-layout per-message p99 / isolated per-message "
+        "p99 (same run)", "the same with every process on every CPU (estimator_dds as run there)")
 
 
 def case_estimator_realtime(quick=False, duration_s=None, run_index=0, baseline=None):
@@ -343,25 +330,35 @@ def case_estimator_realtime(quick=False, duration_s=None, run_index=0, baseline=
     wake-up from a halt costs more than the message's work.  The price: that core at 100 %.
     Baseline (first run of an invocation): the same layout without ``busy_poll``, same
     invocation; ratio = its p99 / this p99."""
+    return _pinned_case(
+        "estimator_dds_realtime", quick, duration_s, run_index, baseline, "isolated",
+        {"layout": "isolated"}, "the isolated layout without busy_poll",
+        {"layout": "isolated", "busy_poll": True}, "real-time layout: the node polling",
+        "isolated per-message p99 without busy_poll / with it (same run)",
+        "the same layout without busy_poll (estimator_dds_isolated as run there)")
+
+
+def _pinned_case(name, quick, duration_s, run_index, baseline, base_name, base_kwargs, base_is,
+                 ours_kwargs, ours_is, ratio_is, baseline_is):
+    """A case with the node on the last CPU (:func:`layout_cpus`): :func:`measure` with
+    ``ours_kwargs``, and as baseline (first run of an invocation, or ``baseline``) with
+    ``base_kwargs``, kept as ``<base_name>_layout`` with its p99 and latency beside."""
     duration_s = duration_s or (20.0 if quick else 60.0)
     load_at_start = os.getloadavg()[0]
-    isolated = None
+    base = None
     if baseline if baseline is not None else run_index == 0:
-        log("estimator: baseline, the isolated layout without busy_poll")
-        isolated, _, _ = measure(duration_s, layout="isolated")
+        log(f"estimator: baseline, {base_is}")
+        base, _, _ = measure(duration_s, **base_kwargs)
     node_cpus, harness_cpus = layout_cpus("isolated")
-    log(f"estimator: real-time layout: the node polling on CPU {node_cpus}, the harness on "
-        f"{harness_cpus}")
-    run, checks, p99 = measure(duration_s, layout="isolated", busy_poll=True)
-    base_p99 = isolated["processing_p99_ms"] * 1e-3 if isolated else None
+    log(f"estimator: {ours_is} on CPU {node_cpus}, the harness on {harness_cpus}")
+    run, checks, p99 = measure(duration_s, **ours_kwargs)
+    base_p99 = base["processing_p99_ms"] * 1e-3 if base else None
     return _record(
-        "estimator_dds_realtime", run, checks, p99, base_p99,
-        "isolated per-message p99 without busy_poll / with it (same run)",
-        "the same layout without busy_poll (estimator_dds_isolated as run there)", duration_s,
-        load_at_start, estimator_cpus=node_cpus, harness_cpus=harness_cpus,
-        isolated_layout=isolated,
-        isolated_processing_p99_ms=isolated["processing_p99_ms"] if isolated else None,
-        isolated_latency_p99_ms=isolated["latency_p99_ms"] if isolated else None)
+        name, run, checks, p99, base_p99, ratio_is, baseline_is, duration_s, load_at_start,
+        estimator_cpus=node_cpus, harness_cpus=harness_cpus, **{
+            f"{base_name}_layout": base,
+            f"{base_name}_processing_p99_ms": base["processing_p99_ms"] if base else None,
+            f"{base_name}_latency_p99_ms": base["latency_p99_ms"] if base else None})
 
 
 def _record(name, run, checks, p99, base_p99, ratio_is, baseline_is, duration_s, load_at_start,

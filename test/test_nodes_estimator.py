@@ -177,10 +177,21 @@ def test_cpu_affinity_puts_every_thread_of_the_node_on_its_cpu(estimator_feed):
     """``cpu_affinity`` (the real-time layout, docs/bench.md) pins every thread of the node --
     DDS's, which exist before the parameter is read, and the executor's, started after -- and
     the node still computes what the offline core does."""
+    cpu = max(os.sched_getaffinity(0))
+    feed = _feed_on_cpu(estimator_feed, "test_imu_pinned", cpu)
+    assert f"every thread on CPU(s) {cpu}" in feed.process.log()
+    threads = _threads_cpus(feed.process.pid)
+    assert len(threads) > 2, threads   # the main thread, DDS's, the executor's
+    # Without busy_poll the node sleeps while no input comes (the contrast to the test below).
+    assert _idle_cpu_fraction(feed.process.pid) < 0.3
+
+
+def _feed_on_cpu(estimator_feed, name, cpu, **params):
+    """An estimator with ``cpu_affinity`` ``cpu`` (and ``params``) fed 300 samples: every
+    thread on that CPU, FMSS equal to the offline core's; returns its feed."""
     from kinetosis_ros.io.ros_messages import stamp_to_ns
 
-    cpu = max(os.sched_getaffinity(0))
-    feed = estimator_feed("test_imu_pinned", cpu_affinity=f"'{cpu}'")
+    feed = estimator_feed(name, cpu_affinity=f"'{cpu}'", **params)
     n = 300
     stamps, s, w, q = pitch_and_heave_motion(n)
     fmss = {}
@@ -188,14 +199,11 @@ def test_cpu_affinity_puts_every_thread_of_the_node_on_its_cpu(estimator_feed):
                  lambda m: fmss.__setitem__(stamp_to_ns(m.header.stamp), m.vector.x))
     feed.publish(stamps, s, w, q)
     assert feed.spin_until(lambda: len(fmss) >= n, 60.0), feed.process.log()
-    assert f"every thread on CPU(s) {cpu}" in feed.process.log()
     threads = _threads_cpus(feed.process.pid)
-    assert len(threads) > 2, threads   # the main thread, DDS's, the executor's
     assert set(threads.values()) == {str(cpu)}, threads
     offline = fmss_from_imu(s, w, q, DT).fmss
     np.testing.assert_allclose([fmss[int(t)] for t in stamps], offline, rtol=1e-9, atol=1e-12)
-    # Without busy_poll the node sleeps while no input comes (the contrast to the test below).
-    assert _idle_cpu_fraction(feed.process.pid) < 0.3
+    return feed
 
 
 def _idle_cpu_fraction(pid, wall_s=2.0):
@@ -219,23 +227,11 @@ def test_busy_poll_polls_on_its_cpu_and_computes_the_same(estimator_feed):
     """``busy_poll`` with ``cpu_affinity`` (the real-time layout, bench/ case
     ``estimator_dds_realtime``): the executor is polled, so the node keeps its CPU busy even
     without input -- it never sleeps -- and still computes what the offline core does."""
-    from kinetosis_ros.io.ros_messages import stamp_to_ns
-
-    cpu = max(os.sched_getaffinity(0))
-    feed = estimator_feed("test_imu_polled", cpu_affinity=f"'{cpu}'", busy_poll="true")
-    n = 300
-    stamps, s, w, q = pitch_and_heave_motion(n)
-    fmss = {}
-    feed.collect("kinetosis/fmss/nonlinear",
-                 lambda m: fmss.__setitem__(stamp_to_ns(m.header.stamp), m.vector.x))
-    feed.publish(stamps, s, w, q)
-    assert feed.spin_until(lambda: len(fmss) >= n, 60.0), feed.process.log()
+    feed = _feed_on_cpu(estimator_feed, "test_imu_polled", max(os.sched_getaffinity(0)),
+                        busy_poll="true")
     log = feed.process.log()
     assert "spinning with the single_threaded executor" in log, log   # auto: the one that polls
-    assert set(_threads_cpus(feed.process.pid).values()) == {str(cpu)}
     assert _idle_cpu_fraction(feed.process.pid) > 0.6     # polling with no input at all
-    offline = fmss_from_imu(s, w, q, DT).fmss
-    np.testing.assert_allclose([fmss[int(t)] for t in stamps], offline, rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("node", ["kinetosis_estimator", "foxglove_view"])
