@@ -68,6 +68,30 @@ class EncodingSink:
         pass
 
 
+def test_a_topic_is_published_once_someone_subscribed_to_it(rclpy_context):
+    """The estimator skips the publish of a topic without subscribers (``qos.heard``: a
+    volatile topic nobody matched drops it anyway); once one matches, it gets the messages."""
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.node import Node
+
+    from kinetosis_ros.nodes.qos import heard, reliable_qos
+
+    node = Node("test_heard", context=rclpy_context)
+    pub = node.create_publisher(Vector3Stamped, "test_heard", reliable_qos(10))
+    assert heard(pub) != pub.publish
+    heard(pub)(Vector3Stamped())   # nobody listens: nothing happens
+    got = []
+    node.create_subscription(Vector3Stamped, "test_heard", got.append, reliable_qos(10))
+    assert spin_until(node, lambda: pub.get_subscription_count() == 1, 30.0)
+    assert heard(pub) == pub.publish
+    message = Vector3Stamped()
+    message.vector.x = 1.5
+    heard(pub)(message)
+    assert spin_until(node, lambda: got, 30.0)
+    assert [m.vector.x for m in got] == [1.5]
+    node.destroy_node()
+
+
 def test_batched_node_publishes_the_one_by_one_stream_exactly(ros_processes, rclpy_context):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped

@@ -32,7 +32,7 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
     from kinetosis_ros.models.streaming import StreamingEstimator
     from kinetosis_ros.nodes.lifecycle import run_node
     from kinetosis_ros.nodes.parameters import declare, declare_spinning, setter
-    from kinetosis_ros.nodes.qos import qos_named, reliable_qos
+    from kinetosis_ros.nodes.qos import heard, qos_named, reliable_qos
 
 
 class KinetosisEstimator(Node):
@@ -184,15 +184,15 @@ class KinetosisEstimator(Node):
             return
         encode = self._cdr_out.encoder(stamp)
         for m, (c, fmss, drive, norm) in step.items():
-            self.pub_conflict[m].publish(encode(c[0], c[1], c[2]))
-            self.pub_fmss[m].publish(encode(fmss, norm, drive))
+            heard(self.pub_conflict[m])(encode(c[0], c[1], c[2]))
+            heard(self.pub_fmss[m])(encode(fmss, norm, drive))
 
     def outputs(self, out):
         """A batch of samples, in order: the same messages as :meth:`one` for each."""
         if out is None:
             return
         encode = self._cdr_out.encode
-        rows = [(self.pub_conflict[m].publish, self.pub_fmss[m].publish,
+        rows = [(heard(self.pub_conflict[m]), heard(self.pub_fmss[m]),
                  out[m]["conflict"].tolist(), out[m]["fmss"].tolist(), out[m]["norm"].tolist(),
                  out[m]["drive"].tolist()) for m in self.core.model_names]
         for i, stamp in enumerate(out["stamp_ns"].tolist()):
@@ -215,7 +215,7 @@ class KinetosisEstimator(Node):
     def _send(self, publishers, messages):
         encode = self._cdr_out.encode
         for key, stamp, x, y, z in messages:
-            publishers[key].publish(encode(stamp, x, y, z))
+            heard(publishers[key])(encode(stamp, x, y, z))
 
     def diagnostics(self, stamp_ns, stale=False):
         from kinetosis_ros.io.ros_messages import build_diagnostic_array, build_diagnostic_status

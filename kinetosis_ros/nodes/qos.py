@@ -1,4 +1,5 @@
-"""QoS profiles of the kinetosis_ros nodes (rclpy)."""
+"""QoS profiles of the kinetosis_ros nodes (rclpy), and what volatile delivery allows a
+publisher to skip (:func:`heard`)."""
 from __future__ import annotations
 
 from kinetosis_ros.errors import InputError
@@ -31,3 +32,14 @@ def qos_named(name, depth=100):
     if name in ("sensor_data", "best_effort"):
         return sensor_qos(depth)
     raise InputError(f"unknown QoS {name!r}: use 'reliable' or 'sensor_data'")
+
+
+def _nobody(_message):
+    pass
+
+
+def heard(publisher):
+    """``publisher.publish`` while it has subscribers, else a function that does nothing: a
+    volatile topic nobody matched drops the message anyway, and asking costs 0.7 us where
+    publishing to nobody costs 6 us of Fast DDS (both measured 2026-12-17, docs/bench.md)."""
+    return publisher.publish if publisher.get_subscription_count() else _nobody
