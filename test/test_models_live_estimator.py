@@ -299,3 +299,24 @@ def test_a_wakeup_looks_for_waiting_samples_once_the_next_is_due():
     assert not live.behind(int(stamps[0]) + step_ns - 1)   # keeping up: nothing to look for
     assert live.behind(int(stamps[0]) + step_ns)           # the next one is due
     assert live.behind(int(stamps[0]) + 100 * step_ns)     # fallen behind
+
+
+def test_a_lagging_sim_clock_reports_no_silence_but_real_silence_is_reported():
+    """The node-clock timer reports "no input" for a period without samples.  In simulated
+    time the clock can lag the samples (the lock-step graph: one wake-up takes every sample
+    waiting; /clock is best effort, depth 1), so a timer that catches up after the last sample
+    must not call that silence (the likely cause of one CI run's 61 diagnostics in 60 s of
+    lock-step, test_nodes_graph); real silence still is reported, and on the system clock the
+    rule is the arrival of samples, as before."""
+    stamps, s, w, q = pitch_and_heave_motion(101)
+    for clock_is_stamps, expect in ((True, [True]), (False, [True, True])):
+        live, sink = make_live(cabin=False, in1=False)
+        for k, t in enumerate(stamps):
+            live.accept(int(t), s[k], w[k], q[k])
+        last = int(stamps[-1])
+        live.timer(lambda: last - 400_000_000, clock_is_stamps)   # samples came: never stale
+        sink.messages.clear()
+        live.timer(lambda: last, clock_is_stamps)      # no sample since; the clock caught up
+        live.timer(lambda: last + 200_000_000, clock_is_stamps)   # a whole period of silence
+        stale = [m[2] for m in sink.messages if m[0] == "diagnostics"]
+        assert stale == expect, (clock_is_stamps, stale)

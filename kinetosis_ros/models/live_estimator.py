@@ -271,11 +271,19 @@ class LiveEstimator:
         else:
             self.sink.outputs(self.core.flush())
 
-    def timer(self, now_ns):
+    def timer(self, now_ns, clock_is_stamps=False):
         """The node-clock timer (``now_ns()``: the clock): diagnostics on the clock when no
-        input came for a whole period."""
+        input came for a whole period.  ``clock_is_stamps`` (simulated time: the clock and the
+        stamps are one time base): input whose newest stamp is not a period older than the
+        clock is no silence, however it arrived -- the clock (``/clock``, best effort, depth
+        1) can lag the samples, which a wake-up takes all at once, and without this rule a
+        timer that caught up after the last sample reported "no input" that did come."""
         if self.samples_since_timer == 0:
-            self.sink.diagnostics(now_ns(), True)
+            now = now_ns()
+            last = self.core.last_stamp_ns
+            if not (clock_is_stamps and last is not None and
+                    now - last < self.diagnostics_periods.period_ns):
+                self.sink.diagnostics(now, True)
         self.samples_since_timer = 0
 
     def odometry(self, stamp_ns, q, w):

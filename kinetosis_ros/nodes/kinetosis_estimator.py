@@ -174,7 +174,8 @@ class KinetosisEstimator(Node):
             self.live.end_batch(t0)
 
     def on_diagnostics_timer(self):   # diagnostics on the node clock when no input came
-        self.live.timer(lambda: self.get_clock().now().nanoseconds)
+        self.live.timer(lambda: self.get_clock().now().nanoseconds,
+                        self.get_parameter("use_sim_time").value)
 
     # -- outputs (LiveEstimator's sink) -------------------------------------------------------
     def one(self, stamp, step):
