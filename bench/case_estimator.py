@@ -316,10 +316,11 @@ def case_estimator_isolated(quick=False, duration_s=None, run_index=0, baseline=
     node gets on a flight computer.  Baseline (first run of an invocation): the shared layout,
     the same node, same invocation; ratio = its p99 / this p99."""
     return _pinned_case(
-        "estimator_dds_isolated", quick, duration_s, run_index, baseline, "shared",
-        {}, "the shared layout (every process on every CPU)", {"layout": "isolated"},
-        "isolated layout: the node", "shared-layout per-message p99 / isolated per-message "
-        "p99 (same run)", "the same with every process on every CPU (estimator_dds as run there)")
+        "estimator_dds_isolated", quick, duration_s, run_index, baseline,
+        base_name="shared", base_kwargs={}, base_is="the shared layout (every process on every "
+        "CPU)", ours_kwargs={"layout": "isolated"}, ours_is="isolated layout: the node",
+        ratio_is="shared-layout per-message p99 / isolated per-message p99 (same run)",
+        baseline_is="the same with every process on every CPU (estimator_dds as run there)")
 
 
 def case_estimator_realtime(quick=False, duration_s=None, run_index=0, baseline=None):
@@ -331,15 +332,17 @@ def case_estimator_realtime(quick=False, duration_s=None, run_index=0, baseline=
     Baseline (first run of an invocation): the same layout without ``busy_poll``, same
     invocation; ratio = its p99 / this p99."""
     return _pinned_case(
-        "estimator_dds_realtime", quick, duration_s, run_index, baseline, "isolated",
-        {"layout": "isolated"}, "the isolated layout without busy_poll",
-        {"layout": "isolated", "busy_poll": True}, "real-time layout: the node polling",
-        "isolated per-message p99 without busy_poll / with it (same run)",
-        "the same layout without busy_poll (estimator_dds_isolated as run there)")
+        "estimator_dds_realtime", quick, duration_s, run_index, baseline,
+        base_name="isolated", base_kwargs={"layout": "isolated"},
+        base_is="the isolated layout without busy_poll",
+        ours_kwargs={"layout": "isolated", "busy_poll": True},
+        ours_is="real-time layout: the node polling",
+        ratio_is="isolated per-message p99 without busy_poll / with it (same run)",
+        baseline_is="the same layout without busy_poll (estimator_dds_isolated as run there)")
 
 
-def _pinned_case(name, quick, duration_s, run_index, baseline, base_name, base_kwargs, base_is,
-                 ours_kwargs, ours_is, ratio_is, baseline_is):
+def _pinned_case(name, quick, duration_s, run_index, baseline, *, base_name, base_kwargs,
+                 base_is, ours_kwargs, ours_is, ratio_is, baseline_is):
     """A case with the node on the last CPU (:func:`layout_cpus`): :func:`measure` with
     ``ours_kwargs``, and as baseline (first run of an invocation, or ``baseline``) with
     ``base_kwargs``, kept as ``<base_name>_layout`` with its p99 and latency beside."""

@@ -22,6 +22,7 @@ Parameters (descriptors; ``--ros-args -p name:=value`` or a params file):
 ``diagnostics_period_s``   1.0            period of the ``/diagnostics`` status
 ``executor``               ``auto``       see nodes/lifecycle.py
 ``cpu_affinity``           ``''``         CPUs of all its threads (taskset form; '' = as started)
+``busy_poll``              ``false``      poll the executor, never wait (with cpu_affinity)
 =========================  =============  ===================================================
 """
 from __future__ import annotations
@@ -56,7 +57,7 @@ class FoxgloveViewNode(Node):
                         low=1, high=100_000)
         period = declare(self, "diagnostics_period_s", 1.0, "period of /diagnostics, s",
                          low=0.05, high=3600.0)
-        self.cpus = declare_spinning(self)   # executor, cpu_affinity
+        self.cpus = declare_spinning(self)   # executor, busy_poll, cpu_affinity
         wanted = self._topics([t for t in topics if t])
         self.specs = channel_specs(wanted)
         self.view = self._start_view(host, port, compat, backlog)
