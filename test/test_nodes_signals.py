@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 from ros_fixtures import ros_domain, ros_env  # noqa: F401
@@ -79,7 +80,10 @@ def test_an_import_error_of_its_own_still_fails_loudly():
 def test_a_stop_request_swallowed_by_a_ctypes_callback_is_raised_again():
     # numba compiles through llvmlite's ctypes callbacks: a StopRequest raised inside one is
     # reported as "Exception ignored" and start-up carries on (CI: a SIGINT 4 s into a fresh
-    # estimator's start hung).  The stop request comes again until start-up's caller has it.
+    # estimator's start hung).  The stop request comes again until start-up's caller has it,
+    # at once where the C call returns: a timed retry alone was swallowed too, every time the
+    # main thread took the GIL back inside the callback (this took 1-20 s, failing at 20 s).
+    t_start = time.monotonic()
     proc = _run_guarded("""
         import ctypes, time
         calls = []
@@ -95,13 +99,16 @@ def test_a_stop_request_swallowed_by_a_ctypes_callback_is_raised_again():
             for i in range(50000):
                 x += i
         """)
+    took_s = time.monotonic() - t_start
     assert proc.returncode == 0, proc.stderr
     assert "after the guard" not in proc.stdout, "start-up ran to its end after the Ctrl-C"
     assert "Exception ignored" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert took_s < 8.0, f"took {took_s:.1f} s: the request was swallowed again and again"
 
 
 def test_a_second_ctrl_c_during_the_cleanup_after_a_stop_request_is_only_counted():
     from kinetosis_ros.nodes.signals import StopSignals
+    hook = sys.unraisablehook
     flag = StopSignals.install()
     try:
         with pytest.raises(StopRequest):
@@ -110,14 +117,67 @@ def test_a_second_ctrl_c_during_the_cleanup_after_a_stop_request_is_only_counted
         assert flag.stopped and flag.urgent and flag.count == 2
     finally:
         flag.restore()
+        sys.unraisablehook = hook   # restore keeps the one-line hook after a stop request
     assert not flag.starting
 
 
+_HALF_BUILT = """
+    class Handle:                           # llvmlite's ObjectRef, in miniature
+        def __init__(self):
+            signal.raise_signal(signal.SIGINT)   # the stop request, mid-construction
+            self._as_parameter_ = 1
+        def __del__(self):
+            del self._as_parameter_              # fails on the half-built one
+    try:
+        Handle()
+    except BaseException:                   # what the compiler around it did: carried on
+        pass
+    import gc, time
+    gc.collect()
+    time.sleep(10)                          # the request comes again and ends start-up
+    """
+
+
+def test_an_object_left_half_built_by_a_stop_request_fails_in_one_line():
+    # CI: Ctrl-C 1.5 s into a fresh estimator's start landed in llvmlite's ObjectRef.__init__;
+    # collecting the half-built object printed "Exception ignored in: ObjectRef.__del__" and
+    # its traceback ("'PassBuilder' object has no attribute '_as_parameter_'").
+    proc = _run_guarded(_HALF_BUILT)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
+    assert "after the guard" not in proc.stdout
+    lines = [line for line in proc.stderr.splitlines() if "AttributeError" in line]
+    assert len(lines) == 1 and "Handle.__del__" in lines[0], proc.stderr
+    assert "stopped during start-up" in lines[0], proc.stderr
+
+
+def test_an_unraisable_error_without_a_stop_request_keeps_its_traceback():
+    proc = _run_guarded(_HALF_BUILT.replace("signal.raise_signal(signal.SIGINT)", "raise "
+                                            "ValueError('a bug of its own')").replace(
+                                                "time.sleep(10)", "pass"))
+    assert proc.returncode == 0, proc.stderr
+    assert "after the guard" in proc.stdout
+    assert "Exception ignored" in proc.stderr and "Traceback" in proc.stderr, proc.stderr
+
+
+def test_a_stop_request_swallowed_by_a_ctypes_callback_comes_back_where_the_c_call_returns():
+    proc = _run_guarded("""
+        import ctypes
+        def callback():
+            signal.raise_signal(signal.SIGINT)   # the handler's StopRequest dies in the callback
+        ctypes.CFUNCTYPE(None)(callback)()
+        print("ran on after the C call")
+        """)
+    assert proc.returncode == 0, proc.stderr
+    assert "ran on" not in proc.stdout, "the request did not come back at the C call's return"
+    assert "Exception ignored" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
 _SWALLOWED_THEN_BROKEN = """
-    import ctypes
-    def callback():
-        signal.raise_signal(signal.SIGINT)   # the handler's StopRequest dies in the callback
-    ctypes.CFUNCTYPE(None)(callback)()
+    try:
+        signal.raise_signal(signal.SIGINT)
+    except BaseException:       # code that catches everything, the stop request included
+        pass
     # What numba did next in CI: the interrupted compilation left a library half-built, and
     # saving the outer function to the cache failed with an error of its own.
     raise RuntimeError("no compiled object yet for <Library '_kernel_constants'>")

@@ -42,8 +42,8 @@ class StopSignals:
     sets :attr:`stopped`; the node's loop sees it, drains while the context is still valid,
     and ``run_node`` shuts down afterwards.  While the process is still starting
     (:attr:`starting`: imports, numba compiling its kernels, building the node), the signal
-    raises :class:`StopRequest` so that start-up ends at once, again every :attr:`RETRY_S`
-    until start-up's caller caught it.  A second signal means "stop
+    raises :class:`StopRequest` so that start-up ends at once; when C code swallowed it, again
+    where that C call returns, and every :attr:`RETRY_S` until start-up's caller caught it.  A second signal means "stop
     now": drains look at :attr:`urgent`.
     """
 
@@ -97,11 +97,48 @@ class StopSignals:
             self._retry_pending = True
             _thread.interrupt_main(signum)   # runs :meth:`_handler` in the main thread
 
+    def _raise_again_on_return(self, caller):
+        """The request was just swallowed: C code that called back into Python (a ctypes
+        callback) reported it as "ignored".  Raise it again at the next bytecode of
+        ``caller``, the Python frame whose C call that was, once the call returns: not in a
+        callback, which would swallow it again.  The timed retry alone rarely gets there: its
+        thread takes the GIL when the main thread releases it for a C call, and the main
+        thread takes it back inside a callback.
+
+        A local trace function on ``caller`` alone does it (no other frame is traced); a
+        global tracer already set (a debugger, coverage) stays, as it must for tracing."""
+        def in_caller(frame, event, arg):
+            caller.f_trace = None
+            if sys.gettrace() is _trace_no_frame:
+                sys.settrace(None)
+            if self.starting:
+                raise StopRequest(self._signame())   # as if raised at this bytecode
+        caller.f_trace_opcodes = True
+        caller.f_trace = in_caller
+        if sys.gettrace() is None:
+            sys.settrace(_trace_no_frame)           # turns tracing on for this thread
+
     def _unraisable(self, unraisable):
-        """Keep the "Exception ignored" report of a swallowed stop request off stderr."""
+        """Keep the "Exception ignored" report of a swallowed stop request off stderr, and
+        shorten to one line what the objects that the request left half-built raise later.
+
+        A stop request raised inside a constructor (llvmlite's ``ObjectRef.__init__``, while
+        numba compiles) leaves an object whose ``__del__`` fails when it is collected
+        ("'PassBuilder' object has no attribute '_as_parameter_'", seen in CI): an
+        error of the interruption, not of the program, so no traceback for it."""
         if is_stop_request(unraisable.exc_value):
+            if self.starting and sys._getframe(0).f_back is not None:
+                # f_back: the Python frame whose C call swallowed it
+                self._raise_again_on_return(sys._getframe(0).f_back)
             return
-        self._previous_unraisablehook(unraisable)
+        if not self._raised:
+            self._previous_unraisablehook(unraisable)
+            return
+        obj, exc = unraisable.object, unraisable.exc_value
+        where = getattr(obj, "__qualname__", None) or type(obj).__name__
+        print(f"{module_name_of_process()}: stopped during start-up ({self._signame()}); "
+              f"ignored {type(exc).__name__} ({exc}) in {where}, left half-done by the stop",
+              file=sys.stderr)
 
     def ends_start_up(self, exc):
         """True when ``exc``, escaping start-up, is the stop request's doing: it is one, it was
@@ -115,9 +152,11 @@ class StopSignals:
         """One line on stderr for an error that a stop request explains but is not one."""
         if is_stop_request(exc):
             return
-        signame = signal.Signals(self.signum).name if self.signum else "a stop request"
-        print(f"{who}: stopped during start-up ({signame}); the interrupted start-up then "
-              f"failed with {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"{who}: stopped during start-up ({self._signame()}); the interrupted start-up "
+              f"then failed with {type(exc).__name__}: {exc}", file=sys.stderr)
+
+    def _signame(self):
+        return signal.Signals(self.signum).name if self.signum else "a stop request"
 
     @property
     def urgent(self):
@@ -128,13 +167,21 @@ class StopSignals:
         return self.stopped
 
     def restore(self):
+        """The previous signal handlers back.  The unraisable hook stays when a stop request
+        interrupted start-up code: what that code left half-built is collected later, up to
+        the process's end (``run_node``'s ``gc.collect`` among them)."""
         self.starting = False
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
-        if sys.unraisablehook == self._unraisable:
+        if sys.unraisablehook == self._unraisable and not self._raised:
             sys.unraisablehook = self._previous_unraisablehook
         if StopSignals.current is self:
             StopSignals.current = None
+
+
+def _trace_no_frame(frame, event, arg):
+    """A global trace function that traces no new frame (see ``_raise_again_on_return``)."""
+    return None
 
 
 @contextlib.contextmanager
