@@ -320,3 +320,11 @@ def test_a_lagging_sim_clock_reports_no_silence_but_real_silence_is_reported():
         live.timer(lambda: last + 200_000_000, clock_is_stamps)   # a whole period of silence
         stale = [m[2] for m in sink.messages if m[0] == "diagnostics"]
         assert stale == expect, (clock_is_stamps, stale)
+    # A simulation restarted: the clock jumped back 10 s, and no input followed.
+    live, sink = make_live(cabin=False, in1=False)
+    for k, t in enumerate(stamps):
+        live.accept(int(t), s[k], w[k], q[k])
+    live.timer(lambda: last, True)                      # samples came: never stale
+    sink.messages.clear()
+    live.timer(lambda: last - 10_000_000_000, True)
+    assert [m[2] for m in sink.messages if m[0] == "diagnostics"] == [True]

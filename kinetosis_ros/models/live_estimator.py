@@ -277,12 +277,14 @@ class LiveEstimator:
         stamps are one time base): input whose newest stamp is not a period older than the
         clock is no silence, however it arrived -- the clock (``/clock``, best effort, depth
         1) can lag the samples, which a wake-up takes all at once, and without this rule a
-        timer that caught up after the last sample reported "no input" that did come."""
+        timer that caught up after the last sample reported "no input" that did come.  A
+        clock more than a period behind the newest stamp jumped back (a restarted simulation):
+        silence then is silence."""
         if self.samples_since_timer == 0:
             now = now_ns()
             last = self.core.last_stamp_ns
             if not (clock_is_stamps and last is not None and
-                    now - last < self.diagnostics_periods.period_ns):
+                    abs(now - last) < self.diagnostics_periods.period_ns):
                 self.sink.diagnostics(now, True)
         self.samples_since_timer = 0
 
