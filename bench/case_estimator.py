@@ -110,13 +110,13 @@ def layout_cpus(layout):
 
 
 def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as-shipped",
-              max_batch=None, harness=None, layout="shared", busy_poll=False):
+              max_batch=None, harness=None, layout="shared", busy_poll=False, thread_priority=0):
     """Start estimator and listener, publish for ``duration_s``; returns the three results.
     ``max_batch``: the node's parameter (None: as shipped); ``harness``: publisher and
     listener, ``light`` (None) or ``callbacks`` (bench/dds_procs.py); ``layout``: ``shared``
     (every process on every CPU) or ``isolated`` (the node on the last CPU by its
-    ``cpu_affinity`` parameter, publisher and listener on the others); ``busy_poll``: the node's
-    parameter."""
+    ``cpu_affinity`` parameter, publisher and listener on the others); ``busy_poll`` and
+    ``thread_priority``: the node's parameters."""
     harness = harness or HARNESS
     node_cpus, harness_cpus = layout_cpus(layout)
     pin = ["--cpus", harness_cpus] if harness_cpus else []
@@ -137,7 +137,8 @@ def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as
                  "-p", f"sample_rate_hz:={RATE_HZ}", "-p", "max_gap_s:=1.0",
                  *(["-p", f"max_batch:={max_batch}"] if max_batch else []),
                  *(["-p", f"cpu_affinity:='{node_cpus}'"] if node_cpus else []),
-                 *(["-p", "busy_poll:=true"] if busy_poll else [])],
+                 *(["-p", "busy_poll:=true"] if busy_poll else []),
+                 *(["-p", f"thread_priority:={thread_priority}"] if thread_priority else [])],
                 env, workdir / "estimator.log", "estimator")
             procs.append(est)
             lis = ManagedProcess([sys.executable, str(PROCS), "listener", str(out["listener"]),
@@ -179,13 +180,14 @@ def _ms(values_s):
 
 
 def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", max_batch=None,
-            harness=None, layout="shared", busy_poll=False):
+            harness=None, layout="shared", busy_poll=False, thread_priority=0):
     """One run of the graph: the numbers and the checks of the module docstring."""
     from kinetosis_ros.models.pipeline import fmss_from_imu
 
     with tempfile.TemporaryDirectory(prefix="kinetosis_bench_dds_") as tmp:
         pub, est, lis, domain = run_graph(duration_s, Path(tmp), executor, breakdown, variant,
-                                          max_batch, harness, layout, busy_poll)
+                                          max_batch, harness, layout, busy_poll,
+                                          thread_priority)
     if "error" in pub:
         raise RuntimeError(pub["error"])
     n = pub["n"]
@@ -256,7 +258,7 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
     processing, latency = _ms(per_message_s), _ms(latency_s)
     run = {
         "max_batch": max_batch or "as shipped", "harness": harness or HARNESS, "layout": layout,
-        "busy_poll": busy_poll,
+        "busy_poll": busy_poll, "thread_priority": thread_priority,
         "published": n, "received_fmss": int(uniq.size),
         "dropped": dropped, "duplicates": dup, "unexpected_stamps": extra, "node_counts": counts,
         "met": all(c.ok for c in checks), "failing": [c.what for c in checks if not c.ok],
@@ -315,7 +317,7 @@ def case_estimator_isolated(quick=False, duration_s=None, run_index=0, baseline=
     CPU, publisher and listener on the others (:func:`layout_cpus`) -- the layout a real-time
     node gets on a flight computer.  Baseline (first run of an invocation): the shared layout,
     the same node, same invocation; ratio = its p99 / this p99."""
-    return _pinned_case(
+    return _compared_case(
         "estimator_dds_isolated", quick, duration_s, run_index, baseline,
         base_name="shared", base_kwargs={}, base_is="the shared layout (every process on every "
         "CPU)", ours_kwargs={"layout": "isolated"}, ours_is="isolated layout: the node",
@@ -331,7 +333,7 @@ def case_estimator_realtime(quick=False, duration_s=None, run_index=0, baseline=
     wake-up from a halt costs more than the message's work.  The price: that core at 100 %.
     Baseline (first run of an invocation): the same layout without ``busy_poll``, same
     invocation; ratio = its p99 / this p99."""
-    return _pinned_case(
+    return _compared_case(
         "estimator_dds_realtime", quick, duration_s, run_index, baseline,
         base_name="isolated", base_kwargs={"layout": "isolated"},
         base_is="the isolated layout without busy_poll",
@@ -341,24 +343,46 @@ def case_estimator_realtime(quick=False, duration_s=None, run_index=0, baseline=
         baseline_is="the same layout without busy_poll (estimator_dds_isolated as run there)")
 
 
-def _pinned_case(name, quick, duration_s, run_index, baseline, *, base_name, base_kwargs,
-                 base_is, ours_kwargs, ours_is, ratio_is, baseline_is):
-    """A case with the node on the last CPU (:func:`layout_cpus`): :func:`measure` with
-    ``ours_kwargs``, and as baseline (first run of an invocation, or ``baseline``) with
-    ``base_kwargs``, kept as ``<base_name>_layout`` with its p99 and latency beside."""
+THREAD_PRIORITY = 50
+"""The priority case's SCHED_FIFO priority: ros2_control's controller manager's default."""
+
+
+def case_estimator_priority(quick=False, duration_s=None, run_index=0, baseline=None):
+    """The shared layout (every process on every CPU) with the node's ``thread_priority``
+    (SCHED_FIFO :data:`THREAD_PRIORITY`): the thread that spins the node runs as soon as input
+    wakes it and is never preempted by the publisher's and listener's threads, which share
+    its CPUs; nothing is kept busy.  Needs CAP_SYS_NICE or an rtprio limit (root here):
+    without, the node refuses to start (exit 2) and the case fails saying so.  Baseline (first
+    run of an invocation): the shared layout as shipped, same invocation; ratio = its p99 /
+    this p99."""
+    return _compared_case(
+        "estimator_dds_priority", quick, duration_s, run_index, baseline,
+        base_name="shared", base_kwargs={}, base_is="the shared layout as shipped",
+        ours_kwargs={"thread_priority": THREAD_PRIORITY},
+        ours_is=f"the node's thread at SCHED_FIFO {THREAD_PRIORITY}",
+        ratio_is="shared-layout per-message p99 as shipped / with thread_priority (same run)",
+        baseline_is="the same without thread_priority (estimator_dds as run there)")
+
+
+def _compared_case(name, quick, duration_s, run_index, baseline, *, base_name, base_kwargs,
+                   base_is, ours_kwargs, ours_is, ratio_is, baseline_is):
+    """A case that compares two variants of the node: :func:`measure` with ``ours_kwargs``,
+    and as baseline (first run of an invocation, or ``baseline``) with ``base_kwargs``, kept
+    as ``<base_name>_layout`` with its p99 and latency beside."""
     duration_s = duration_s or (20.0 if quick else 60.0)
     load_at_start = os.getloadavg()[0]
     base = None
     if baseline if baseline is not None else run_index == 0:
         log(f"estimator: baseline, {base_is}")
         base, _, _ = measure(duration_s, **base_kwargs)
-    node_cpus, harness_cpus = layout_cpus("isolated")
-    log(f"estimator: {ours_is} on CPU {node_cpus}, the harness on {harness_cpus}")
+    node_cpus, harness_cpus = layout_cpus(ours_kwargs.get("layout", "shared"))
+    log(f"estimator: {ours_is}" + (f" on CPU {node_cpus}, the harness on {harness_cpus}"
+                                   if node_cpus else ", every process on every CPU"))
     run, checks, p99 = measure(duration_s, **ours_kwargs)
     base_p99 = base["processing_p99_ms"] * 1e-3 if base else None
     return _record(
         name, run, checks, p99, base_p99, ratio_is, baseline_is, duration_s, load_at_start,
-        estimator_cpus=node_cpus, harness_cpus=harness_cpus, **{
+        estimator_cpus=node_cpus or "all", harness_cpus=harness_cpus or "all", **{
             f"{base_name}_layout": base,
             f"{base_name}_processing_p99_ms": base["processing_p99_ms"] if base else None,
             f"{base_name}_latency_p99_ms": base["latency_p99_ms"] if base else None})

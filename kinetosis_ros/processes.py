@@ -258,3 +258,27 @@ def pin_threads(cpus) -> frozenset[int]:
         except ProcessLookupError:   # a thread that ended since the listing
             continue
     return cpus
+
+
+# --------------------------------------------------------------------------------------------
+# SCHED_FIFO: the thread that spins a real-time node
+# --------------------------------------------------------------------------------------------
+def set_thread_priority(priority):
+    """Run the calling thread, alone, under SCHED_FIFO at ``priority``; the threads it starts
+    afterwards run under the normal policy.
+
+    A SCHED_FIFO thread runs the moment it is woken, before any normally scheduled thread
+    (CFS), and is never preempted by one: an input that arrives while other processes share
+    the CPU is taken at once, and its callback is not cut into by theirs.  Raises ValueError
+    outside the policy's range (1-99 on Linux) or off Linux, PermissionError when the process
+    may not (no CAP_SYS_NICE and an RLIMIT_RTPRIO below ``priority``)."""
+    if not hasattr(os, "sched_setscheduler"):
+        raise ValueError("needs Linux (sched_setscheduler)")
+    low = os.sched_get_priority_min(os.SCHED_FIFO)
+    high = os.sched_get_priority_max(os.SCHED_FIFO)
+    if not low <= int(priority) <= high:
+        raise ValueError(f"SCHED_FIFO priorities are {low}-{high}")
+    # 0: this thread.  SCHED_RESET_ON_FORK: a thread or process it starts later (an executor's
+    # timer thread, DDS's) begins under the normal policy instead of inheriting this one.
+    os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
+                          os.sched_param(int(priority)))

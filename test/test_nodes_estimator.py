@@ -4,6 +4,7 @@ The expected FMSS always comes from the other path: the core models run once ove
 array (kinetosis_ros.models.pipeline.fmss_from_imu).
 """
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -189,9 +190,17 @@ def test_cpu_affinity_puts_every_thread_of_the_node_on_its_cpu(estimator_feed):
 def _feed_on_cpu(estimator_feed, name, cpu, **params):
     """An estimator with ``cpu_affinity`` ``cpu`` (and ``params``) fed 300 samples: every
     thread on that CPU, FMSS equal to the offline core's; returns its feed."""
+    feed = _fed(estimator_feed, name, cpu_affinity=f"'{cpu}'", **params)
+    threads = _threads_cpus(feed.process.pid)
+    assert set(threads.values()) == {str(cpu)}, threads
+    return feed
+
+
+def _fed(estimator_feed, name, **params):
+    """An estimator with ``params`` fed 300 samples, its FMSS equal to the offline core's."""
     from kinetosis_ros.io.ros_messages import stamp_to_ns
 
-    feed = estimator_feed(name, cpu_affinity=f"'{cpu}'", **params)
+    feed = estimator_feed(name, **params)
     n = 300
     stamps, s, w, q = pitch_and_heave_motion(n)
     fmss = {}
@@ -199,8 +208,6 @@ def _feed_on_cpu(estimator_feed, name, cpu, **params):
                  lambda m: fmss.__setitem__(stamp_to_ns(m.header.stamp), m.vector.x))
     feed.publish(stamps, s, w, q)
     assert feed.spin_until(lambda: len(fmss) >= n, 60.0), feed.process.log()
-    threads = _threads_cpus(feed.process.pid)
-    assert set(threads.values()) == {str(cpu)}, threads
     offline = fmss_from_imu(s, w, q, DT).fmss
     np.testing.assert_allclose([fmss[int(t)] for t in stamps], offline, rtol=1e-9, atol=1e-12)
     return feed
@@ -234,13 +241,80 @@ def test_busy_poll_polls_on_its_cpu_and_computes_the_same(estimator_feed):
     assert _idle_cpu_fraction(feed.process.pid) > 0.6     # polling with no input at all
 
 
+def _may_use_sched_fifo():
+    """True when this process may put a thread under SCHED_FIFO (CAP_SYS_NICE or rtprio)."""
+    import threading
+
+    from kinetosis_ros.processes import set_thread_priority
+
+    allowed = []
+
+    def attempt():   # a thread of its own, which then ends: this process keeps its policy
+        try:
+            set_thread_priority(1)
+            allowed.append(True)
+        except PermissionError:
+            allowed.append(False)
+    thread = threading.Thread(target=attempt)
+    thread.start()
+    thread.join()
+    return allowed[0]
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getscheduler"), reason="needs Linux (SCHED_FIFO)")
+def test_thread_priority_puts_the_spinning_thread_alone_under_sched_fifo(estimator_feed,
+                                                                         ros_processes):
+    """``thread_priority`` (bench/ case ``estimator_dds_priority``): the thread that spins the
+    node runs under SCHED_FIFO at that priority, every other thread of the process (DDS's, the
+    executor's) stays under the normal scheduler, the node still sleeps without input and
+    computes what the offline core does."""
+    if not _may_use_sched_fifo():
+        pytest.skip("this process may not use SCHED_FIFO (no CAP_SYS_NICE, ulimit -r 0): the "
+                    "refusal is the next test's")
+    feed = _fed(estimator_feed, "test_imu_fifo", thread_priority="50")
+    pid = feed.process.pid
+    assert "spinning at SCHED_FIFO priority 50" in feed.process.log()
+    policies = {}
+    for task in os.listdir(f"/proc/{pid}/task"):   # the events executor's thread included
+        try:
+            policies[int(task)] = (os.sched_getscheduler(int(task)) & ~os.SCHED_RESET_ON_FORK,
+                                   os.sched_getparam(int(task)).sched_priority)
+        except OSError:   # the thread ended
+            continue
+    assert policies.pop(pid) == (os.SCHED_FIFO, 50)      # the main thread spins the node
+    other = {t: v for t, v in policies.items() if v != (os.SCHED_OTHER, 0)}
+    assert policies and not other, (other, sorted(policies))
+    assert _idle_cpu_fraction(pid) < 0.3
+
+
+def test_a_thread_priority_the_system_refuses_stops_the_node_with_exit_2(ros_processes):
+    """Without CAP_SYS_NICE or an rtprio limit, ``thread_priority`` is refused with what to
+    change; where this process may use SCHED_FIFO (root), the node runs without it (setpriv)."""
+    import shutil
+
+    argv = [sys.executable, "-m", "kinetosis_ros.nodes.kinetosis_estimator", "--ros-args",
+            "-p", "thread_priority:=50"]
+    if _may_use_sched_fifo():
+        if shutil.which("setpriv") is None:
+            pytest.skip("may use SCHED_FIFO and has no setpriv to run the node without it")
+        argv = ["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice", *argv]
+    proc = ros_processes.start(argv, name="kinetosis_estimator")
+    assert proc.wait(60.0) == 2, proc.log()
+    log = proc.log()
+    assert "thread_priority 50: not permitted" in log and "ulimit -r" in log, log
+    assert "Traceback" not in log, log
+
+
 @pytest.mark.parametrize("node", ["kinetosis_estimator", "foxglove_view"])
 @pytest.mark.parametrize("param, says", [("cpu_affinity:='999'", "may run on CPUs"),
                                          ("cpu_affinity:='1-0'", "runs backwards"),
                                          ("cpu_affinity:='one'", "not a CPU number"),
                                          ("executor:=fast", "choose from"),
                                          ("busy_poll:=true|executor:=events",
-                                          "busy_poll needs executor")])
+                                          "busy_poll needs executor"),
+                                         ("thread_priority:=100", "thread_priority"),
+                                         ("thread_priority:=50|busy_poll:=true",
+                                          "starves the node's own DDS threads")])
 def test_a_cpu_affinity_or_executor_it_cannot_use_stops_the_node_with_exit_2(
         node, param, says, ros_processes):
     """The two nodes that spin at a high rate share these parameters (lifecycle's

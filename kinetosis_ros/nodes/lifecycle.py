@@ -143,6 +143,7 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
+    from kinetosis_ros.nodes.parameters import apply_thread_priority
     from kinetosis_ros.nodes.signals import StopRequest, StopSignals
 
     flag = StopSignals.install()
@@ -161,6 +162,7 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
             node.get_logger().info(f"spinning with the {name} executor")
         executor.add_node(node)
         lifecycle = Lifecycle(node, executor, flag)
+        apply_thread_priority(node)   # the thread that spins it, alone
         flag.starting = False
         try:
             lifecycle.spin_until(lambda: stop is not None and stop(node))

@@ -47,16 +47,18 @@ def declare(node, name, default, description, *, low=None, high=None, step=None,
 
 
 def declare_spinning(node):
-    """The ``executor``, ``busy_poll`` and ``cpu_affinity`` parameters of a node that runs at a
-    high rate (the estimator, the view): sets ``node.executor_kind`` and ``node.busy_poll`` (for
-    ``lifecycle.run_node``), puts every thread of the process on the CPUs asked for, and returns
-    them (None: as started).
+    """The ``executor``, ``busy_poll``, ``thread_priority`` and ``cpu_affinity`` parameters of
+    a node that runs at a high rate (the estimator, the view): sets ``node.executor_kind``,
+    ``node.busy_poll`` and ``node.thread_priority`` (for ``lifecycle.run_node``), puts every
+    thread of the process on the CPUs asked for, and returns them (None: as started).
 
     ``cpu_affinity`` in taskset's list form keeps a core for the node -- the real-time layout,
     with the other processes kept off that core (``taskset``, cpusets): the estimator's 1 kHz
     tail, bench/ case ``estimator_dds_isolated``; with ``busy_poll`` the thread never sleeps, so a
     message never finds the CPU halted and its caches cold (case ``estimator_dds_realtime``).
-    Bad values are refused (InputError: exit 2).
+    ``thread_priority`` puts the spinning thread under SCHED_FIFO: on CPUs shared with other
+    processes, it runs as soon as input wakes it and is not preempted by them (case
+    ``estimator_dds_priority``).  Bad values are refused (InputError: exit 2).
     """
     from kinetosis_ros.nodes.lifecycle import EXECUTORS
     from kinetosis_ros.processes import parse_cpu_list, pin_threads
@@ -76,6 +78,14 @@ def declare_spinning(node):
         # measured 2026-12-17): it cannot poll, and would be busy_poll in name only.
         raise InputError("busy_poll needs executor 'single_threaded' or 'auto': the events "
                          "executor waits inside a zero-timeout spin")
+    node.thread_priority = declare(
+        node, "thread_priority", 0, "SCHED_FIFO priority (1-99) of the thread that spins the "
+        "node, as ros2_control's thread_priority: input is taken the moment it arrives, before "
+        "normally scheduled processes; 0 = the normal scheduler; needs CAP_SYS_NICE or an "
+        "rtprio limit (ulimit -r)", low=0, high=99)
+    if node.thread_priority and node.busy_poll:
+        raise InputError("thread_priority with busy_poll: a real-time thread that never sleeps "
+                         "starves the node's own DDS threads on its CPU")
     cpu_list = declare(node, "cpu_affinity", "", "CPUs every thread of the node runs on, in "
                        "taskset's list form ('1', '2-3'): a core kept for the node, the other "
                        "processes kept off it (taskset, cpusets); '' = as started")
@@ -91,6 +101,26 @@ def declare_spinning(node):
         raise InputError(f"cpu_affinity {cpu_list!r}: {exc}") from None
     node.get_logger().info(f"every thread on CPU(s) {','.join(map(str, sorted(cpus)))}")
     return cpus
+
+
+def apply_thread_priority(node):
+    """The node's ``thread_priority`` (:func:`declare_spinning`) on the calling thread, the one
+    about to spin it (threads it starts later begin under the normal policy).  InputError
+    (exit 2) when the system refuses it."""
+    from kinetosis_ros.processes import set_thread_priority
+
+    priority = getattr(node, "thread_priority", 0)
+    if not priority:
+        return
+    try:
+        set_thread_priority(priority)
+    except ValueError as exc:
+        raise InputError(f"thread_priority {priority}: {exc}") from None
+    except PermissionError:
+        raise InputError(f"thread_priority {priority}: not permitted; needs CAP_SYS_NICE or an "
+                         f"rtprio limit of at least {priority} (ulimit -r; "
+                         "/etc/security/limits.conf)") from None
+    node.get_logger().info(f"spinning at SCHED_FIFO priority {priority}")
 
 
 def setter(obj, attribute, check=None):
