@@ -39,6 +39,7 @@ kinetosis_estimator:
     executor: auto             # auto (events unless use_sim_time) | events | single_threaded
     cpu_affinity: ""           # CPUs for all its threads, taskset form ("1", "2-3"); "" = as started
     busy_poll: false           # true: never block waiting for input (a CPU at 100 %; with cpu_affinity)
+    thread_priority: 0         # 1-99: its spinning thread under SCHED_FIFO (needs CAP_SYS_NICE / ulimit -r); 0 = normal
     cabin_file: ""             # cabin YAML (e.g. config/cabin.yaml): every seat too; "" = none
     seat_period_s: 0.1         # with a cabin or in1: seat/IN1 outputs every this many s of input stamps
 recorder:
@@ -63,3 +64,4 @@ foxglove_view:
     executor: auto
     cpu_affinity: ""           # as for the estimator
     busy_poll: false           # as for the estimator
+    thread_priority: 0         # as for the estimator

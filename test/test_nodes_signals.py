@@ -142,13 +142,20 @@ def test_an_object_left_half_built_by_a_stop_request_fails_in_one_line():
     # CI: Ctrl-C 1.5 s into a fresh estimator's start landed in llvmlite's ObjectRef.__init__;
     # collecting the half-built object printed "Exception ignored in: ObjectRef.__del__" and
     # its traceback ("'PassBuilder' object has no attribute '_as_parameter_'").
-    proc = _run_guarded(_HALF_BUILT)
+    line = _the_line_of_a_clean_stop(_HALF_BUILT, "AttributeError")
+    assert "Handle.__del__" in line and "stopped during start-up (SIGINT)" in line, line
+
+
+def _the_line_of_a_clean_stop(body, marker):
+    """``body`` guarded: it ends with exit 0, before the guard's end, without a traceback;
+    returns the one line of stderr that holds ``marker``."""
+    proc = _run_guarded(body)
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
     assert "after the guard" not in proc.stdout
-    lines = [line for line in proc.stderr.splitlines() if "AttributeError" in line]
-    assert len(lines) == 1 and "Handle.__del__" in lines[0], proc.stderr
-    assert "stopped during start-up" in lines[0], proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if marker in line]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
 
 
 def test_an_unraisable_error_without_a_stop_request_keeps_its_traceback():
@@ -185,13 +192,9 @@ _SWALLOWED_THEN_BROKEN = """
 
 
 def test_an_error_after_a_swallowed_stop_request_ends_start_up_with_exit_0():
-    proc = _run_guarded(_SWALLOWED_THEN_BROKEN)
-    assert proc.returncode == 0, proc.stderr
-    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
-    assert "after the guard" not in proc.stdout
     # Honest about what happened: the signal, and the error the interruption led to.
-    note = [line for line in proc.stderr.splitlines() if "stopped during start-up" in line]
-    assert len(note) == 1 and "SIGINT" in note[0] and "RuntimeError" in note[0], proc.stderr
+    note = _the_line_of_a_clean_stop(_SWALLOWED_THEN_BROKEN, "stopped during start-up")
+    assert "SIGINT" in note and "RuntimeError" in note, note
 
 
 def test_the_same_error_without_a_stop_request_still_fails_loudly():

@@ -23,6 +23,7 @@ Parameters (descriptors; ``--ros-args -p name:=value`` or a params file):
 ``executor``               ``auto``       see nodes/lifecycle.py
 ``cpu_affinity``           ``''``         CPUs of all its threads (taskset form; '' = as started)
 ``busy_poll``              ``false``      poll the executor, never wait (with cpu_affinity)
+``thread_priority``        0              SCHED_FIFO priority of its spinning thread; 0: none
 =========================  =============  ===================================================
 """
 from __future__ import annotations
@@ -57,7 +58,7 @@ class FoxgloveViewNode(Node):
                         low=1, high=100_000)
         period = declare(self, "diagnostics_period_s", 1.0, "period of /diagnostics, s",
                          low=0.05, high=3600.0)
-        self.cpus = declare_spinning(self)   # executor, busy_poll, cpu_affinity
+        self.cpus = declare_spinning(self)   # executor, busy_poll, thread_priority, cpu_affinity
         wanted = self._topics([t for t in topics if t])
         self.specs = channel_specs(wanted)
         self.view = self._start_view(host, port, compat, backlog)

@@ -75,7 +75,7 @@ class KinetosisEstimator(Node):
                                   apply=setter(self, "fmss_error", lambda v: check_thresholds(
                                       self.fmss_warn, v, "fmss_error")))
         check_thresholds(self.fmss_warn, self.fmss_error)
-        self.cpus = declare_spinning(self)   # executor, busy_poll, cpu_affinity
+        self.cpus = declare_spinning(self)   # executor, busy_poll, thread_priority, cpu_affinity
         self.frame_id = declare(self, "imu_frame_id", FRAME_BODY, "frame_id the IMU samples "
                                 "must have (base_link = head frame); others are used as if in "
                                 "it, counted and diagnosed (no tf2); '' accepts any")
