@@ -2,7 +2,8 @@
 workers, on the process pool (``--jobs``) and on a Dask ``LocalCluster`` (``--scheduler``).
 
 * ours: 2 workers; baseline: 1 worker, same executor, same run (interleaved);
-* ratio: ``t(1 worker) / t(2 workers)`` per executor (target >= 1.7 on a 2-core machine);
+* ratio: ``t(1 worker) / t(2 workers)`` per executor, each the minimum over interleaved rounds
+  (2 with ``--quick``, 3 otherwise) (target >= 1.7 on a 2-core machine);
 * accuracy: the summary rows (FMSS, MSDV_z, VI, quality) of all four runs are equal.
 
 The bags are the score case's synthetic IMU bags (:class:`bench.common.MultiAxisMotion`), one
@@ -95,7 +96,9 @@ def case_fleet(quick=False):
     runs = {"pool_1": [], "pool_2": [], "dask_1": [], "dask_2": []}
     cpu = {k: [] for k in runs}
     rows = {}
-    repeats = 1 if quick else 2
+    # Interleaved rounds, the minimum of each: one slow run of either side (a two-worker run
+    # took 5.6 s once, against 3.7-4.4 s in every other) would otherwise decide the ratio.
+    repeats = 2 if quick else 3
     load_start = os.getloadavg()[0]
     for i in range(repeats):
         for name, run in (("pool_1", lambda split: score_fleet(root, jobs=1, details=split)),

@@ -43,8 +43,8 @@ class StopSignals:
     and ``run_node`` shuts down afterwards.  While the process is still starting
     (:attr:`starting`: imports, numba compiling its kernels, building the node), the signal
     raises :class:`StopRequest` so that start-up ends at once; when C code swallowed it, again
-    where that C call returns, and every :attr:`RETRY_S` until start-up's caller caught it.  A second signal means "stop
-    now": drains look at :attr:`urgent`.
+    where that C call returns, and every :attr:`RETRY_S` until start-up's caller caught it.
+    A second signal means "stop now": drains look at :attr:`urgent`.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
