@@ -352,9 +352,9 @@ def case_estimator_priority(quick=False, duration_s=None, run_index=0, baseline=
     (SCHED_FIFO :data:`THREAD_PRIORITY`): the thread that spins the node runs as soon as input
     wakes it and is never preempted by the publisher's and listener's threads, which share
     its CPUs; nothing is kept busy.  Needs CAP_SYS_NICE or an rtprio limit (root here):
-    without, the node refuses to start (exit 2) and the case fails saying so.  Baseline (first
-    run of an invocation): the shared layout as shipped, same invocation; ratio = its p99 /
-    this p99."""
+    without, the node refuses to start (exit 2), no FMSS arrive, and the case is not met.
+    Baseline (first run of an invocation): the shared layout as shipped, same invocation;
+    ratio = its p99 / this p99."""
     return _compared_case(
         "estimator_dds_priority", quick, duration_s, run_index, baseline,
         base_name="shared", base_kwargs={}, base_is="the shared layout as shipped",
