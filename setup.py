@@ -93,7 +93,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "kinetosis = kinetosis_ros.cli.main:main",
+            "kinetosis = kinetosis_ros.cli.main:entry",
             *[_executables["console_script"](name) for name in NODES],
         ],
     },

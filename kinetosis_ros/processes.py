@@ -6,7 +6,9 @@
   SIGTERM, SIGKILL);
 * :func:`node_command`: the argv that runs a node module with ROS parameters;
 * :func:`roomy_malloc`: malloc that keeps freed memory during a fleet task (Dask workers);
-* :func:`pin_threads` (:func:`parse_cpu_list`): every thread of a process on the CPUs given.
+* :func:`pin_threads` (:func:`parse_cpu_list`): every thread of a process on the CPUs given;
+* :func:`exit_skipping_finalisation`: the end of a command or node process, without the
+  interpreter's teardown of every module.
 """
 from __future__ import annotations
 
@@ -282,3 +284,38 @@ def set_thread_priority(priority):
     # timer thread, DDS's) begins under the normal policy instead of inheriting this one.
     os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
                           os.sched_param(int(priority)))
+
+
+def exit_skipping_finalisation(code, run_exit_handlers=True):
+    """End this process with exit status ``code``, skipping the interpreter's finalisation.
+
+    Finalisation clears every module and collects what they hold, which nobody observes: 0.03 s
+    after one bag's ``kinetosis score``, 0.1 s after a fleet scored on a Dask cluster (the
+    ``dask.distributed`` modules alone take 0.07 s), 1-1.5 s in a node process on a loaded
+    2-core machine.  What ``sys.exit`` does that can be observed still happens:
+
+    * with ``run_exit_handlers``: a non-daemon thread still running is waited for (the exit
+      falls back to ``sys.exit``), and the atexit handlers run (logging's flush,
+      ``weakref.finalize``, multiprocessing's), in the order ``sys.exit`` runs them;
+    * without (a node process: its middleware, whose own handler would run, is shut down by
+      then), logging is flushed;
+    * the standard streams are flushed last; a reader that went away is not an error.
+    """
+    import atexit
+    import logging
+    import threading
+
+    code = int(code or 0)
+    if run_exit_handlers:
+        if any(t.is_alive() and not t.daemon for t in threading.enumerate()
+               if t is not threading.main_thread()):
+            sys.exit(code)
+        atexit._run_exitfuncs()   # what Py_FinalizeEx runs before it tears the modules down
+    else:
+        logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # a closed pipe (`| head`) or a closed stream
+            pass
+    os._exit(code)

@@ -197,6 +197,21 @@ def test_an_error_after_a_swallowed_stop_request_ends_start_up_with_exit_0():
     assert "SIGINT" in note and "RuntimeError" in note, note
 
 
+def test_no_retried_stop_request_lands_in_the_handling_of_the_one_that_ended_start_up():
+    # The guard's own handling (its note, the flush) once ran while start-up was still on: a
+    # timed retry (every 0.2 s) landing there escaped as a traceback.  Made slow here (0.5 s
+    # in the note), a retry would land in it every time.
+    proc = _run_guarded(textwrap.dedent("""
+        import time
+        import kinetosis_ros.nodes.signals as signals
+        named = signals.module_name_of_process
+        signals.module_name_of_process = lambda: (time.sleep(0.5), named())[1]
+        """) + textwrap.dedent(_SWALLOWED_THEN_BROKEN))
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert "stopped during start-up (SIGINT)" in proc.stderr, proc.stderr
+
+
 def test_the_same_error_without_a_stop_request_still_fails_loudly():
     proc = _run_guarded("""
         raise RuntimeError("no compiled object yet for <Library '_kernel_constants'>")

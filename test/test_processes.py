@@ -1,4 +1,5 @@
-"""kinetosis_ros.processes: the CPU list form and pinning every thread of a process."""
+"""kinetosis_ros.processes: the CPU list form, pinning every thread of a process, and the end
+of a process without the interpreter's finalisation."""
 import json
 import os
 import subprocess
@@ -89,3 +90,97 @@ def test_pin_threads_refuses_a_cpu_the_process_may_not_use_and_changes_nothing()
     with pytest.raises(ValueError, match="may run on CPUs"):
         pin_threads(set())
     assert os.sched_getaffinity(0) == before
+
+
+EXIT_CHILD = r"""
+import atexit, sys, threading, time, weakref
+from kinetosis_ros.processes import exit_skipping_finalisation
+
+
+class TornDown:
+    def __del__(self):
+        sys.stderr.write("torn down\n")
+
+
+class Held:
+    pass
+
+
+KEPT = TornDown()            # collected only when the interpreter clears this module
+HELD = Held()
+weakref.finalize(HELD, print, "finalized")   # HELD lives to the exit: an exit-time finalizer
+atexit.register(print, "atexit handler")
+print("buffered")            # stdout is a pipe: still in the buffer at the exit
+if sys.argv[3] == "thread":
+    threading.Thread(target=lambda: (time.sleep(0.3), print("thread done"))).start()
+if sys.argv[1] == "fast":
+    exit_skipping_finalisation(int(sys.argv[2]))
+sys.exit(int(sys.argv[2]))
+"""
+
+
+def _buffered_env():
+    """The environment with stdout block-buffered on a pipe, as it is by default."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+
+
+def _exit_child(mode, thread, code=3):
+    return subprocess.run([sys.executable, "-c", EXIT_CHILD, mode, str(code), thread],
+                          capture_output=True, text=True, timeout=60, env=_buffered_env())
+
+
+def _assert_exited_as_sys_exit_does(run, thread):
+    assert run.returncode == 3, run.stderr
+    lines = run.stdout.splitlines()
+    # A running thread is waited for before the exit handlers run, as sys.exit does.
+    first = ["buffered", "thread done"] if thread else ["buffered"]
+    assert lines[:len(first)] == first, lines
+    assert sorted(lines[len(first):]) == ["atexit handler", "finalized"], lines
+
+
+def test_the_quick_exit_does_what_sys_exit_does_that_anyone_sees_and_skips_the_teardown():
+    fast, normal = _exit_child("fast", "none"), _exit_child("normal", "none")
+    for run in (fast, normal):
+        _assert_exited_as_sys_exit_does(run, thread=False)
+    assert "torn down" in normal.stderr        # the control: the teardown this skips
+    assert fast.stderr == ""
+
+
+def test_the_quick_exit_with_a_thread_still_running_waits_for_it_as_sys_exit_does():
+    run = _exit_child("fast", "thread")
+    _assert_exited_as_sys_exit_does(run, thread=True)
+    assert "torn down" in run.stderr           # it took sys.exit's way out
+
+
+def test_the_quick_exit_after_the_reader_went_away_exits_with_its_code_and_says_nothing():
+    child = r"""
+import sys
+from kinetosis_ros.processes import exit_skipping_finalisation
+print("never read")          # buffered; the reader closes before the exit flushes it
+sys.stdin.readline()
+exit_skipping_finalisation(4)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", child], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=_buffered_env())
+    proc.stdout.close()
+    _, err = proc.communicate("go\n", timeout=60)
+    assert proc.returncode == 4
+    assert err == ""
+
+
+def test_the_kinetosis_command_ends_through_the_quick_exit_with_its_output_whole(tmp_path):
+    """The console script and ``python -m`` both end in :func:`entry`: the JSON on a pipe is
+    complete and the exit codes are main's (0 scored, 2 no such bag)."""
+    from kinetosis_ros.cli.main import entry  # noqa: F401 - the console script's target
+
+    bag = os.path.join(os.path.dirname(__file__), "..", "bags", "graph_new_seed1_lockstep_60s")
+    ok = subprocess.run([sys.executable, "-m", "kinetosis_ros.cli.main", "score", bag, "--json"],
+                        capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads(ok.stdout)["samples"] > 0
+    missing = subprocess.run([sys.executable, "-m", "kinetosis_ros.cli.main", "score",
+                              str(tmp_path / "none")], capture_output=True, text=True,
+                             timeout=300)
+    assert missing.returncode == 2
+    assert "no such bag" in missing.stderr

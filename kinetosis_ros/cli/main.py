@@ -133,5 +133,15 @@ def _failure(command, exc):
     return INTERNAL_ERROR
 
 
+def entry():
+    """The ``kinetosis`` command: :func:`main`, then the end of the process without the
+    interpreter's teardown of every module (0.03-0.1 s of each command; 2.5 % of a 24-bag
+    fleet on a Dask cluster).  Exit handlers, threads and the standard streams are finished
+    as by ``sys.exit``: :func:`kinetosis_ros.processes.exit_skipping_finalisation`."""
+    from kinetosis_ros.processes import exit_skipping_finalisation
+
+    exit_skipping_finalisation(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

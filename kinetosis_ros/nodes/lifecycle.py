@@ -173,8 +173,9 @@ def run_node(node_class, args=None, *, stop=None, drain=None):
             executor.shutdown()
         code = int(getattr(node, "exit_code", 0) or 0)
     except (StopRequest, KeyboardInterrupt, ExternalShutdownException):
-        pass
+        flag.starting = False
     except (InputError, ParameterException) as exc:
+        flag.starting = False       # first: no retried stop request inside the message
         print(f"{node_class.__name__}: error: {exc}", file=sys.stderr)
         code = 2
     except Exception as exc:
@@ -232,13 +233,6 @@ def exit_node_process(code):
     2-core machine takes 1-1.5 s and would make a clean SIGINT/SIGTERM stop miss its 2 s
     (issue 14).  Logging and the standard streams are flushed first.
     """
-    import logging
-    import os
+    from kinetosis_ros.processes import exit_skipping_finalisation
 
-    logging.shutdown()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass
-    os._exit(int(code))
+    exit_skipping_finalisation(code, run_exit_handlers=False)

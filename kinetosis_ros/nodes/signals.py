@@ -145,8 +145,12 @@ class StopSignals:
         raised because of one, or it came while starting after a stop request.  The last case
         is a request swallowed inside C code that calls back into Python (numba's compiler, via
         llvmlite's ctypes callbacks): the interrupted code is left half-done, and the error it
-        raises next ("no compiled object yet for <Library ...>") has no link to the request."""
-        return is_stop_request(exc) or (self.stopped and self.starting)
+        raises next ("no compiled object yet for <Library ...>") has no link to the request.
+
+        Start-up ends here, before anything else: the caller's handling of ``exc`` (its note,
+        the flush, its imports) must not be where the timed retry raises the request again."""
+        starting, self.starting = self.starting, False
+        return is_stop_request(exc) or (self.stopped and starting)
 
     def note_interrupted_start_up(self, exc, who):
         """One line on stderr for an error that a stop request explains but is not one."""
@@ -203,9 +207,9 @@ def startup_guard(module_name):
         flag.note_interrupted_start_up(exc, module_name_of_process())
         # Nothing is open yet (no DDS participant, no file): skip the interpreter's slow
         # finalisation of half-imported numpy/scipy, as run_node's processes do.
-        for stream in (sys.stdout, sys.stderr):
-            stream.flush()
-        os._exit(0)
+        from kinetosis_ros.processes import exit_skipping_finalisation
+
+        exit_skipping_finalisation(0, run_exit_handlers=False)
 
 
 def module_name_of_process():
