@@ -294,9 +294,11 @@ def exit_skipping_finalisation(code, run_exit_handlers=True):
     ``dask.distributed`` modules alone take 0.07 s), 1-1.5 s in a node process on a loaded
     2-core machine.  What ``sys.exit`` does that can be observed still happens:
 
-    * with ``run_exit_handlers``: a non-daemon thread still running is waited for (the exit
-      falls back to ``sys.exit``), and the atexit handlers run (logging's flush,
-      ``weakref.finalize``, multiprocessing's), in the order ``sys.exit`` runs them;
+    * with ``run_exit_handlers``: a non-daemon thread still running is waited for, and a
+      profiler or tracer gets the end of the program (``python -m cProfile``, ``-m trace``
+      report after it): both make the exit fall back to ``sys.exit``; the atexit handlers run
+      (logging's flush, ``weakref.finalize``, multiprocessing's, coverage's), in the order
+      ``sys.exit`` runs them;
     * without (a node process: its middleware, whose own handler would run, is shut down by
       then), logging is flushed;
     * the standard streams are flushed last; a reader that went away is not an error.
@@ -307,8 +309,9 @@ def exit_skipping_finalisation(code, run_exit_handlers=True):
 
     code = int(code or 0)
     if run_exit_handlers:
-        if any(t.is_alive() and not t.daemon for t in threading.enumerate()
-               if t is not threading.main_thread()):
+        watched = sys.getprofile() is not None or sys.gettrace() is not None
+        if watched or any(t.is_alive() and not t.daemon for t in threading.enumerate()
+                          if t is not threading.main_thread()):
             sys.exit(code)
         atexit._run_exitfuncs()   # what Py_FinalizeEx runs before it tears the modules down
     else:

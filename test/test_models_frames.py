@@ -24,6 +24,20 @@ def test_head_frame_flips_y_and_z_of_body_frame():
     np.testing.assert_array_equal(frames.omega_head_from_body_rates([1.0, 2.0, 3.0]), [1.0, -2.0, -3.0])
 
 
+@given(hnp.arrays(np.float64, hnp.array_shapes(min_dims=1, max_dims=3).map(
+    lambda shape: shape[:-1] + (3,)), elements=st.floats(allow_nan=True, allow_infinity=True)))
+def test_the_flip_is_exactly_a_product_with_one_minus_one_minus_one(vector_frd):
+    # the same numbers, signed zeros and infinities included; NaN stays NaN (its sign bit means
+    # nothing, and x86 keeps it through a product where the negation flips it)
+    got = frames.head_from_body(vector_frd)
+    want = vector_frd * np.array([1.0, -1.0, -1.0])
+    assert got.shape == want.shape
+    np.testing.assert_array_equal(got, want)
+    numbers = ~np.isnan(want)
+    np.testing.assert_array_equal(np.signbit(got[numbers]), np.signbit(want[numbers]))
+    assert not np.shares_memory(got, vector_frd)
+
+
 def test_quaternion_euler_round_trip_over_all_attitudes():
     rng = np.random.default_rng(1)
     euler = np.column_stack([rng.uniform(-3, 3, 500), rng.uniform(-1.5, 1.5, 500), rng.uniform(-3, 3, 500)])

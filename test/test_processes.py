@@ -152,6 +152,16 @@ def test_the_quick_exit_with_a_thread_still_running_waits_for_it_as_sys_exit_doe
     assert "torn down" in run.stderr           # it took sys.exit's way out
 
 
+def test_a_profiler_still_gets_the_end_of_the_program(tmp_path):
+    script = tmp_path / "child.py"
+    script.write_text(EXIT_CHILD)
+    run = subprocess.run([sys.executable, "-m", "cProfile", "-s", "ncalls", str(script), "fast",
+                          "3", "none"], capture_output=True, text=True, timeout=60,
+                         env=_buffered_env())
+    assert "function calls" in run.stdout, run.stdout   # cProfile's report, after the script
+    assert "torn down" in run.stderr                     # by sys.exit's way out
+
+
 def test_the_quick_exit_after_the_reader_went_away_exits_with_its_code_and_says_nothing():
     child = r"""
 import sys

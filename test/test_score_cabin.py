@@ -1,5 +1,6 @@
 """``kinetosis score --cabin``: every seat of a cabin from one IMU bag."""
 import json
+import math
 
 import numpy as np
 import pytest
@@ -59,6 +60,9 @@ def test_seat_at_the_imu_is_exactly_the_single_point_result(tmp_path, capsys, ba
         assert seat["fmss_final"][model] == single["fmss_final"][model]
         assert seat["fmss_max"][model] == single["fmss_max"][model]
     assert seat["msdv_z"] == single["msdv_z"]
+    for model in ("nonlinear", "linear"):     # the RMS of |conflict|: summed in another order
+        assert seat["conflict_rms_norm"][model] == pytest.approx(
+            math.hypot(*single["conflict_rms"][model]), rel=1e-12)
     assert doc["fmss_final"] == single["fmss_final"]   # the single-point result is unchanged
     assert doc["worst_seat"] in ("front", "at_imu") and doc["cabin"]["reference_m"] == IMU_AT
 
