@@ -115,11 +115,12 @@ def test_score_imports_neither_scipy_signal_nor_rosbags_once_designs_are_cached(
     bag = tmp_path / "bag"
     write_imu_bag(bag, 20.0, 50.0, SineMotion(pitch_amp_rad=0.05, pitch_freq_hz=0.2,
                                               heave_amp_mps2=0.5, heave_freq_hz=0.2))
-    probe = ("import sys, runpy; sys.argv = ['kinetosis', 'score', sys.argv[1], '--json'];\n"
-             "try:\n    runpy.run_module('kinetosis_ros.cli.main', run_name='__main__')\n"
-             "except SystemExit:\n    pass\n"
-             "print('LOADED', ' '.join(m for m in ('scipy.signal', 'rosbags')"
-             " if m in sys.modules))")
+    # What the command loaded, said at its exit (an atexit handler: the command ends the
+    # process itself, as `python -m kinetosis_ros.cli.main` does)
+    probe = ("import atexit, sys, runpy; sys.argv = ['kinetosis', 'score', sys.argv[1], '--json']\n"
+             "atexit.register(lambda: print('LOADED', ' '.join(\n"
+             "    m for m in ('scipy.signal', 'rosbags') if m in sys.modules)))\n"
+             "runpy.run_module('kinetosis_ros.cli.main', run_name='__main__')\n")
     env = dict(os.environ, KINETOSIS_CACHE_DIR=str(cache))
     runs = [subprocess.run([sys.executable, "-c", probe, str(bag)], capture_output=True,
                            text=True, env=env, timeout=300) for _ in range(2)]
