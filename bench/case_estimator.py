@@ -364,6 +364,24 @@ def case_estimator_priority(quick=False, duration_s=None, run_index=0, baseline=
         baseline_is="the same without thread_priority (estimator_dds as run there)")
 
 
+def case_estimator_pinned_priority(quick=False, duration_s=None, run_index=0, baseline=None):
+    """The node on a core of its own (``cpu_affinity``, as :func:`case_estimator_isolated`)
+    with its spinning thread at SCHED_FIFO :data:`THREAD_PRIORITY` (``thread_priority``), and
+    waiting for input as shipped: the layout a flight computer gives a monitoring node.  Its
+    core is not kept busy (no ``busy_poll``), and nothing on it preempts the callback.  Needs
+    the privilege of :func:`case_estimator_priority`.  Baseline (first run of an invocation):
+    the same layout without ``thread_priority``, same invocation; ratio = its p99 / this p99."""
+    return _compared_case(
+        "estimator_dds_pinned_priority", quick, duration_s, run_index, baseline,
+        base_name="isolated", base_kwargs={"layout": "isolated"},
+        base_is="the isolated layout without thread_priority",
+        ours_kwargs={"layout": "isolated", "thread_priority": THREAD_PRIORITY},
+        ours_is=f"the node at SCHED_FIFO {THREAD_PRIORITY} on a core of its own",
+        ratio_is="isolated per-message p99 without thread_priority / with it (same run)",
+        baseline_is="the same layout without thread_priority (estimator_dds_isolated as run "
+                    "there)")
+
+
 def _compared_case(name, quick, duration_s, run_index, baseline, *, base_name, base_kwargs,
                    base_is, ours_kwargs, ours_is, ratio_is, baseline_is):
     """A case that compares two variants of the node: :func:`measure` with ``ours_kwargs``,
