@@ -275,3 +275,57 @@ def test_a_plain_bug_is_still_an_internal_error(monkeypatch, capsys):
     monkeypatch.setattr(score, "run", lambda args: 1 / 0)
     assert main(["score", "bags/graph_new_seed1_lockstep_60s"]) == 3
     assert "internal error: ZeroDivisionError" in capsys.readouterr().err
+
+
+def _command_that(body):
+    """``kinetosis score`` whose work is ``body()``, for the exit-code tests."""
+    import kinetosis_ros.cli.main as cli_main
+
+    real = cli_main.build_parser
+
+    def build(command=None):
+        parser = real(command)
+        parse = parser.parse_args
+
+        def parse_args(argv=None):
+            args = parse(argv)
+            args.func = lambda args: body()
+            return args
+        parser.parse_args = parse_args
+        return parser
+    return build
+
+
+def _ctrl_c_reported_as_another_error():
+    import signal
+
+    try:
+        signal.raise_signal(signal.SIGINT)   # Ctrl-C, inside C code that reports it as...
+    except KeyboardInterrupt:
+        pass
+    # ...its own error, with no link to the interrupt (pybind11, in `kinetosis graph`, CI)
+    raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+
+def test_a_ctrl_c_that_comes_back_as_another_error_still_exits_130(monkeypatch, capsys):
+    import signal
+
+    import kinetosis_ros.cli.main as cli_main
+
+    before = signal.getsignal(signal.SIGINT)
+    monkeypatch.setattr(cli_main, "build_parser", _command_that(_ctrl_c_reported_as_another_error))
+    assert main(["score", "x"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted (and then RuntimeError: Unable to convert" in err, err
+    assert "internal error" not in err
+    assert signal.getsignal(signal.SIGINT) is before          # put back
+
+
+def test_the_same_error_without_a_ctrl_c_is_an_internal_error(monkeypatch, capsys):
+    import kinetosis_ros.cli.main as cli_main
+
+    def broken():
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
+    monkeypatch.setattr(cli_main, "build_parser", _command_that(broken))
+    assert main(["score", "x"]) == cli_main.INTERNAL_ERROR
+    assert "internal error: RuntimeError" in capsys.readouterr().err

@@ -93,6 +93,8 @@ def main(argv=None):
     from kinetosis_ros.cli.output import WRITTEN, report_written
 
     WRITTEN.clear()
+    interrupts = []
+    previous = _count_interrupts(interrupts)
     try:
         code = int(args.func(args) or 0)
         report_written(args.command)
@@ -105,12 +107,38 @@ def main(argv=None):
         sys.stderr.close()
         return 0
     except Exception as exc:  # noqa: BLE001 - every error gets its exit code and one line
-        return _failure(args.command, exc)
+        return _failure(args.command, exc, interrupted=bool(interrupts))
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGINT, previous)
 
 
-def _failure(command, exc):
-    """Exit code and message of a command that raised ``exc``."""
-    if raised_because_of(exc, KeyboardInterrupt) is not None:
+def _count_interrupts(interrupts):
+    """Python's Ctrl-C (KeyboardInterrupt), noting each in ``interrupts``: C code that a Ctrl-C
+    interrupts may report an error of its own with no link to it (pybind11, in `kinetosis
+    graph`'s rclpy node: "RuntimeError: Unable to convert call argument '0' to Python
+    object").  Returns the handler replaced, or None where there is none to replace (another
+    thread; a handler that is not Python's default one)."""
+    import signal
+    import threading
+
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        return None
+
+    def interrupt(signum, frame):
+        interrupts.append(signum)
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGINT, interrupt)
+
+
+def _failure(command, exc, interrupted=False):
+    """Exit code and message of a command that raised ``exc`` (``interrupted``: after a
+    Ctrl-C)."""
+    if interrupted or raised_because_of(exc, KeyboardInterrupt) is not None:
         # Interrupted, and the cleanup on the way out failed too (or C code reported the
         # interrupt as its own error): still an interrupted run, with what failed said.
         print(f"kinetosis {command}: interrupted (and then {type(exc).__name__}: {exc})",
