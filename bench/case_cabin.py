@@ -44,7 +44,8 @@ def cabin12_file():
 
 def kinetosis_score(bag, *extra, timeout_s=900.0):
     argv = [sys.executable, "-m", "kinetosis_ros.cli.main", "score", str(bag), "--json", *extra]
-    code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s)
+    code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s,
+                                             warm=[bag])
     if code != 0:
         raise RuntimeError(f"kinetosis score exited {code}: {err.strip()[-800:]}")
     return wall, rss, json.loads(out)
@@ -117,5 +118,5 @@ def case_cabin(quick=False):
         seats_fmss_final_nonlinear={s["name"]: s["fmss_final"]["nonlinear"] for s in doc["seats"]},
         models_alone_one_seat_s=t1, models_alone_12_seats_s=t12,
         models_alone_ratio=model_ratio,
-        includes="subprocess wall times: interpreter start, imports and numba cache load included; "
-                 "models_alone_*: 10 min of 100 Hz data, both models, in this process")
+        includes="subprocess wall times: interpreter start, imports and numba cache load included, "
+                 "the bag in the page cache (read just before each run, not timed); models_alone_*: 10 min of 100 Hz data, both models, in this process")

@@ -110,13 +110,15 @@ def layout_cpus(layout):
 
 
 def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as-shipped",
-              max_batch=None, harness=None, layout="shared", busy_poll=False, thread_priority=0):
+              max_batch=None, harness=None, layout="shared", busy_poll=False, thread_priority=0,
+              output_qos="reliable"):
     """Start estimator and listener, publish for ``duration_s``; returns the three results.
     ``max_batch``: the node's parameter (None: as shipped); ``harness``: publisher and
     listener, ``light`` (None) or ``callbacks`` (bench/dds_procs.py); ``layout``: ``shared``
     (every process on every CPU) or ``isolated`` (the node on the last CPU by its
     ``cpu_affinity`` parameter, publisher and listener on the others); ``busy_poll`` and
-    ``thread_priority``: the node's parameters."""
+    ``thread_priority`` and ``output_qos``: the node's parameters (the listener's FMSS
+    subscriptions ask for the same QoS)."""
     harness = harness or HARNESS
     node_cpus, harness_cpus = layout_cpus(layout)
     pin = ["--cpus", harness_cpus] if harness_cpus else []
@@ -138,12 +140,13 @@ def run_graph(duration_s, workdir, executor="auto", breakdown=False, variant="as
                  *(["-p", f"max_batch:={max_batch}"] if max_batch else []),
                  *(["-p", f"cpu_affinity:='{node_cpus}'"] if node_cpus else []),
                  *(["-p", "busy_poll:=true"] if busy_poll else []),
-                 *(["-p", f"thread_priority:={thread_priority}"] if thread_priority else [])],
+                 *(["-p", f"thread_priority:={thread_priority}"] if thread_priority else []),
+                 "-p", f"output_qos:={output_qos}"],
                 env, workdir / "estimator.log", "estimator")
             procs.append(est)
             lis = ManagedProcess([sys.executable, str(PROCS), "listener", str(out["listener"]),
                                   "--ready", str(ready), "--depth", "20000",
-                                  "--harness", harness, *pin],
+                                  "--harness", harness, "--output-qos", output_qos, *pin],
                                  env, workdir / "listener.log", "listener")
             procs.append(lis)
             pub = ManagedProcess([sys.executable, str(PROCS), "publisher", str(out["publisher"]),
@@ -180,14 +183,15 @@ def _ms(values_s):
 
 
 def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", max_batch=None,
-            harness=None, layout="shared", busy_poll=False, thread_priority=0):
+            harness=None, layout="shared", busy_poll=False, thread_priority=0,
+            output_qos="reliable"):
     """One run of the graph: the numbers and the checks of the module docstring."""
     from kinetosis_ros.models.pipeline import fmss_from_imu
 
     with tempfile.TemporaryDirectory(prefix="kinetosis_bench_dds_") as tmp:
         pub, est, lis, domain = run_graph(duration_s, Path(tmp), executor, breakdown, variant,
                                           max_batch, harness, layout, busy_poll,
-                                          thread_priority)
+                                          thread_priority, output_qos)
     if "error" in pub:
         raise RuntimeError(pub["error"])
     n = pub["n"]
@@ -258,7 +262,7 @@ def measure(duration_s, executor="auto", breakdown=False, variant="as-shipped", 
     processing, latency = _ms(per_message_s), _ms(latency_s)
     run = {
         "max_batch": max_batch or "as shipped", "harness": harness or HARNESS, "layout": layout,
-        "busy_poll": busy_poll, "thread_priority": thread_priority,
+        "busy_poll": busy_poll, "thread_priority": thread_priority, "output_qos": output_qos,
         "published": n, "received_fmss": int(uniq.size),
         "dropped": dropped, "duplicates": dup, "unexpected_stamps": extra, "node_counts": counts,
         "met": all(c.ok for c in checks), "failing": [c.what for c in checks if not c.ok],
@@ -380,6 +384,27 @@ def case_estimator_pinned_priority(quick=False, duration_s=None, run_index=0, ba
         ratio_is="isolated per-message p99 without thread_priority / with it (same run)",
         baseline_is="the same layout without thread_priority (estimator_dds_isolated as run "
                     "there)")
+
+
+def case_estimator_realtime_best_effort(quick=False, duration_s=None, run_index=0,
+                                        baseline=None):
+    """The real-time layout (:func:`case_estimator_realtime`) with the node's outputs best
+    effort (``output_qos: sensor_data``; the listener subscribes best effort too).  A reliable
+    Fast DDS writer restarts a timer of its reader's proxy at every sample it sends (the NACK
+    suppression), and each restart wakes the participant's event thread: ~8 200 wake-ups a
+    second at 1 kHz with two FMSS topics, each preempting the node's thread on its own core
+    (/proc's context switches, 2026-12-17); a best-effort writer keeps no such timers.
+    Baseline (first run of an invocation): the real-time layout with reliable outputs, same
+    invocation; ratio = its p99 / this p99."""
+    realtime = {"layout": "isolated", "busy_poll": True}
+    return _compared_case(
+        "estimator_dds_realtime_best_effort", quick, duration_s, run_index, baseline,
+        base_name="realtime", base_kwargs=realtime,
+        base_is="the real-time layout, reliable outputs (as shipped)",
+        ours_kwargs={**realtime, "output_qos": "sensor_data"},
+        ours_is="real-time layout, outputs best effort",
+        ratio_is="real-time per-message p99 with reliable outputs / best effort (same run)",
+        baseline_is="the same with reliable outputs (estimator_dds_realtime as run there)")
 
 
 def _compared_case(name, quick, duration_s, run_index, baseline, *, base_name, base_kwargs,

@@ -59,7 +59,7 @@ def score_fleet(root, jobs=None, scheduler=None, details=None):
             "--json"]
     argv += ["--jobs", str(jobs)] if scheduler is None else ["--scheduler", scheduler]
     code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=1800.0,
-                                             details=details)
+                                             details=details, warm=[root])
     if code != 0:
         raise RuntimeError(f"kinetosis score --recursive exited {code}: {err.strip()[-800:]}")
     return wall, json.loads(out)["bags"]
@@ -95,6 +95,7 @@ def case_fleet(quick=False):
     root = fleet_dir()
     runs = {"pool_1": [], "pool_2": [], "dask_1": [], "dask_2": []}
     cpu = {k: [] for k in runs}
+    warm_s = {k: [] for k in runs}   # the bags read just before each run (not timed)
     rows = {}
     # Interleaved rounds, the minimum of each: one slow run of either side (a two-worker run
     # took 5.6 s once, against 3.7-4.4 s in every other) would otherwise decide the ratio.
@@ -111,8 +112,10 @@ def case_fleet(quick=False):
             runs[name].append(wall)
             cpu[name].append(split.get("cpu_s"))
             rows[name] = _rows(got)
+            warm_s[name].append(split.get("warm_s"))
             log(f"fleet: {name}: {wall:.1f} s" + (f" ({split['cpu_s']:.1f} s CPU)"
-                                                   if "cpu_s" in split else ""))
+                                                   if "cpu_s" in split else "")
+                + f"; its bags read into the page cache first in {split['warm_s']:.1f} s")
     best = {k: min(v) for k, v in runs.items()}
     pool_ratio = best["pool_1"] / best["pool_2"]
     dask_ratio = best["dask_1"] / best["dask_2"]
@@ -136,8 +139,10 @@ def case_fleet(quick=False):
         ratio_definition="t(1 worker) / t(2 workers), process pool; Dask in dask_ratio",
         pool_ratio=pool_ratio, dask_ratio=dask_ratio, pool_cpu_ratio=pool_cpu_ratio,
         dask_cpu_ratio=dask_cpu_ratio, all_s=runs, all_cpu_s=cpu, bags=N_BAGS, bag_hours=DURATION_S / 3600,
+        page_cache_warm_s=warm_s,
         load_avg_1min_at_start=load_start, load_avg_1min_at_end=os.getloadavg()[0],
-        includes="subprocess wall times of the whole fleet command")
+        includes="subprocess wall times of the whole fleet command, its bags in the page "
+        "cache (read just before each run, not timed: bench.common.warm_page_cache)")
 
 
 if __name__ == "__main__":  # python -m bench.case_fleet: generate the cached fleet only

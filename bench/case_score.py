@@ -87,7 +87,7 @@ def kinetosis_score(bag, timeout_s=900.0, details=None):
     """Run ``kinetosis score BAG --json``; returns ``(wall_s, peak_rss_mb, summary)``."""
     argv = [sys.executable, "-m", "kinetosis_ros.cli.main", "score", str(bag), "--json"]
     code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s,
-                                             details=details)
+                                             details=details, warm=[bag])
     if code != 0:
         raise RuntimeError(f"kinetosis score exited {code}: {err.strip()[-800:]}")
     return wall, rss, json.loads(out)
@@ -97,7 +97,7 @@ def read_only(bag, timeout_s=900.0, details=None):
     """Run the read-alone baseline; returns ``(wall_s, peak_rss_mb, messages)``."""
     argv = [sys.executable, "-c", READ_ONLY_SCRIPT, str(bag)]
     code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s,
-                                             details=details)
+                                             details=details, warm=[bag])
     if code != 0:
         raise RuntimeError(f"read-only baseline exited {code}: {err.strip()[-800:]}")
     return wall, rss, int(out.split()[0])
@@ -163,7 +163,8 @@ def case_score(quick=False):
         score_realtime_factor_10h=RSS_DURATION_S / wall10,
         fmss_final_abs_diff=max(diff_1h, diff_10h),
         fmss_final_1h=summary["fmss_final"], fmss_final_10h=summary10["fmss_final"],
-        includes="subprocess wall times: interpreter start, imports and numba cache load included")
+        includes="subprocess wall times: interpreter start, imports and numba cache load "
+        "included; the bag in the page cache (read just before each run, not timed)")
 
 
 def _size_mb(path):
@@ -268,7 +269,7 @@ def zstd_bag(duration_s, rate_hz=RATE_HZ):
 def _script(script, bag, timeout_s=900.0, details=None):
     argv = [sys.executable, "-c", script, str(bag)]
     code, wall, rss, out, err = run_measured(argv, env=python_env(), timeout_s=timeout_s,
-                                             details=details)
+                                             details=details, warm=[bag])
     if code != 0:
         raise RuntimeError(f"{script.split()[2]} script exited {code}: {err.strip()[-800:]}")
     return wall, out.split()
@@ -333,4 +334,5 @@ def case_score_speed(quick=False):
         fmss_final_abs_diff=diff, load_avg_1min_at_end=os.getloadavg()[0],
         includes="every side a subprocess end to end (interpreter start and imports included), "
         "min of the interleaved rounds; score with its filter designs and numba kernels "
-        "cached (the first round warms both)")
+        "cached (the first round warms both); the bag in the page cache (read just before "
+        "each run, not timed)")

@@ -295,8 +295,33 @@ to tell memory the command allocates from mapped library pages (whose resident s
 on the page cache: libllvmlite.so alone maps 40-100 MB)."""
 
 
-def run_measured(argv, env=None, timeout_s=600.0, cwd=None, details=None):
+def warm_page_cache(paths):
+    """Read every file under ``paths`` (files or directories) once, so that the run timed
+    next finds its input in the page cache; returns ``(mb_read, seconds)``.
+
+    Why before every timed run: this VM's kernel pages out file pages that have not been used
+    for about a minute (DAMON's ``pageout`` scheme on non-anonymous memory,
+    /sys/kernel/mm/damon/admin), and reading a page back costs system CPU: a 127 MB bag read
+    in 0.26-0.29 s cold against 0.02 s cached, and the first 24-bag fleet run after a pause
+    took 15.1 s against 6.7 s (2026-12-17).  Without it, whichever side of a comparison runs
+    first pays the disk for both, and a case of one round favours the side that runs second.
+    """
+    t0 = time.perf_counter()
+    total = 0
+    for path in map(Path, paths):
+        files = sorted(f for f in path.rglob("*") if f.is_file()) if path.is_dir() else [path]
+        for file in files:
+            with open(file, "rb", buffering=0) as f:
+                while chunk := f.read(1 << 24):
+                    total += len(chunk)
+    return total / 2**20, time.perf_counter() - t0
+
+
+def run_measured(argv, env=None, timeout_s=600.0, cwd=None, details=None, warm=()):
     """Run a subprocess; returns ``(returncode, wall_s, peak_rss_mb, stdout, stderr)``.
+
+    ``warm``: files or directories read just before (:func:`warm_page_cache`, not timed; its
+    seconds go to ``details['warm_s']``: well above ~0.15 s per GB, they were not cached).
 
     Peak RSS is the command's own ``ru_maxrss`` (see :data:`_RSS_WRAPPER`); wall time includes
     the wrapper's start (~20 ms).  ``details`` (a dict) receives the sampled peaks
@@ -305,6 +330,10 @@ def run_measured(argv, env=None, timeout_s=600.0, cwd=None, details=None):
     steadier measure of the work done.
     """
     full = [sys.executable, "-c", _RSS_WRAPPER, *argv]
+    if warm:
+        warm_mb, warm_s = warm_page_cache(warm)
+        if details is not None:
+            details["warm_s"], details["warm_mb"] = warm_s, warm_mb
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(full, env=env, cwd=cwd, capture_output=True, timeout=timeout_s,

@@ -128,18 +128,20 @@ def publisher(out, duration_s, rate_hz, ready, depth, harness="light"):
 
 
 # ---------------------------------------------------------------------------------------------
-def listener(out, ready, depth, harness="light"):
+def listener(out, ready, depth, harness="light", output_qos="reliable"):
     """``harness`` 'light': the FMSS subscriptions belong to a second node that no executor
     spins; a 20 ms timer takes what they hold, each message with the time Fast DDS received it
     (``received_timestamp``, system clock), so the listener wakes 50 times a second instead of
     at every message.  'callbacks' (as until 2026-12-17): a Python callback per message, which
-    reads the clock itself."""
+    reads the clock itself.  ``output_qos``: the QoS the FMSS subscriptions ask for, the
+    estimator's parameter of that name (a reliable subscription matches no best-effort
+    publisher)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.executors import ExternalShutdownException
 
-    from kinetosis_ros.nodes.qos import reliable_qos
+    from kinetosis_ros.nodes.qos import qos_named, reliable_qos
 
     rclpy.init()
     node = rclpy.create_node("bench_fmss_listener")
@@ -177,8 +179,8 @@ def listener(out, ready, depth, harness="light"):
 
     takes = harness == "light"
     owner = rclpy.create_node("bench_fmss_taker") if takes else node
-    subs = {m: owner.create_subscription(Vector3Stamped, topic, on_fmss(m), reliable_qos(depth),
-                                         raw=True)
+    subs = {m: owner.create_subscription(Vector3Stamped, topic, on_fmss(m),
+                                         qos_named(output_qos, depth), raw=True)
             for m, topic in FMSS_TOPICS.items()}
     if takes:
         node.create_timer(0.02, take_all)
@@ -378,6 +380,9 @@ def main(argv=None):
                    help="publisher and listener: 'light' (CDR bytes serialised before the run; "
                         "FMSS taken every 20 ms with Fast DDS's receive times) or 'callbacks' "
                         "(an Imu object per message; a Python callback per FMSS)")
+    p.add_argument("--output-qos", choices=("reliable", "sensor_data"), default="reliable",
+                   help="listener only: the QoS of its FMSS subscriptions (the estimator's "
+                        "output_qos)")
     p.add_argument("--breakdown", action="store_true",
                    help="estimator only: also time the pieces of the IMU callback")
     p.add_argument("--cpus", default="",
@@ -391,7 +396,7 @@ def main(argv=None):
     if a.role == "publisher":
         return publisher(a.out, a.duration, a.rate, a.ready, a.depth, a.harness)
     if a.role == "listener":
-        return listener(a.out, a.ready, a.depth, a.harness)
+        return listener(a.out, a.ready, a.depth, a.harness, a.output_qos)
     return estimator(a.out, ros_args, a.executor, a.breakdown, a.variant)
 
 

@@ -49,6 +49,9 @@ CASES = {
     "estimator_dds_pinned_priority": ("the same on a core of its own, the node's thread at "
                                       "SCHED_FIFO 50, waiting (cpu_affinity + thread_priority)",
                                       "case_estimator", "case_estimator_pinned_priority"),
+    "estimator_dds_realtime_best_effort": ("the same in the real-time layout, its outputs best "
+                                           "effort (output_qos sensor_data)", "case_estimator",
+                                           "case_estimator_realtime_best_effort"),
     "synthesis_robust": ("< 180 s end to end, feasible, lower FMSS than every preset on every "
                          "seed, surrogate within 10 %", "case_synthesis", "case_synthesis"),
     "cabin_12_seats_vs_one": ("12 seats <= 3x the cost of one seat (kinetosis score, 1 h bag)",
@@ -203,6 +206,7 @@ _RUN_EXTRAS["estimator_dds_isolated"] = _RUN_EXTRAS["estimator_dds"]
 _RUN_EXTRAS["estimator_dds_realtime"] = _RUN_EXTRAS["estimator_dds"]
 _RUN_EXTRAS["estimator_dds_priority"] = _RUN_EXTRAS["estimator_dds"]
 _RUN_EXTRAS["estimator_dds_pinned_priority"] = _RUN_EXTRAS["estimator_dds"]
+_RUN_EXTRAS["estimator_dds_realtime_best_effort"] = _RUN_EXTRAS["estimator_dds"]
 
 _SHOWN_EXTRAS = {
     "nonlinear_vs_solve_ivp": ("realtime_factor", "fmss_max_abs_diff", "conflict_max_abs_diff_mps2",
@@ -247,6 +251,13 @@ _SHOWN_EXTRAS = {
                                       "processing_cpu_p99_ms", "latency_p99_ms",
                                       "messages_per_wakeup_mean", "isolated_processing_p99_ms",
                                       "isolated_latency_p99_ms", "load_avg_1min_at_end"),
+    "estimator_dds_realtime_best_effort": ("estimator_cpus", "harness_cpus", "output_qos",
+                                           "dropped", "processing_median_ms",
+                                           "processing_p99_ms", "processing_p999_ms",
+                                           "processing_max_ms", "processing_cpu_p99_ms",
+                                           "latency_p99_ms", "messages_per_wakeup_mean",
+                                           "realtime_processing_p99_ms",
+                                           "realtime_latency_p99_ms", "load_avg_1min_at_end"),
 }
 
 

@@ -26,6 +26,7 @@ kinetosis_estimator:
   ros__parameters:
     input: imu                 # imu | odometry (Odometry + AccelStamped)
     input_qos: sensor_data     # sensor_data (best effort) | reliable
+    output_qos: reliable       # reliable | sensor_data (best effort: less CPU per sample)
     models: [nonlinear, linear]  # the paper's models; add in1 for IN1's MSI (kinetosis/msi/in1)
     sample_rate_hz: 0.0        # nominal input rate, Hz (0 = median of the first intervals)
     max_gap_s: 1.0             # longest gap bridged by holding the last sample, s

@@ -157,6 +157,52 @@ def test_estimator_odometry_input_over_dds_matches_imu_path(ros_processes, rclpy
     node.destroy_node()
 
 
+def test_output_qos_sensor_data_publishes_best_effort_the_same_fmss(estimator_feed):
+    """``output_qos: sensor_data``: the model outputs are best effort (a reliable writer costs
+    Fast DDS timer work per sample, docs/bench.md), /diagnostics stays reliable, and the FMSS
+    are the offline core's, sample by sample."""
+    import time
+
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.qos import ReliabilityPolicy
+
+    from kinetosis_ros.io.ros_messages import build_imu, rclpy_types, stamp_to_ns
+    from kinetosis_ros.nodes.qos import sensor_qos
+
+    feed = estimator_feed("test_imu_best_effort", output_qos="sensor_data")
+    fmss = {}
+    feed.node.create_subscription(
+        Vector3Stamped, "kinetosis/fmss/nonlinear",
+        lambda m: fmss.__setitem__(stamp_to_ns(m.header.stamp), m.vector.x), sensor_qos(1000))
+    assert feed.spin_until(lambda: feed.pub.get_subscription_count() >= 1 and feed.node
+                           .count_publishers("kinetosis/fmss/nonlinear") >= 1, 30.0), \
+        feed.process.log()
+
+    def reliability(topic):
+        return {i.qos_profile.reliability
+                for i in feed.node.get_publishers_info_by_topic(topic)}
+    assert reliability("/kinetosis/fmss/nonlinear") == {ReliabilityPolicy.BEST_EFFORT}
+    assert reliability("/diagnostics") == {ReliabilityPolicy.RELIABLE}
+    n = 300
+    stamps, s, w, q = pitch_and_heave_motion(n)
+    types = rclpy_types()
+    for k in range(n):   # paced like a sensor: best effort keeps no backlog for a burst
+        feed.pub.publish(build_imu(types, int(stamps[k]), "base_link", q[k], w[k], s[k]))
+        time.sleep(0.002)
+    assert feed.spin_until(lambda: len(fmss) >= n, 60.0), (len(fmss), feed.process.log())
+    offline = fmss_from_imu(s, w, q, DT).fmss
+    np.testing.assert_allclose([fmss[int(t)] for t in stamps], offline, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("parameter", ["output_qos", "input_qos"])
+def test_a_qos_it_does_not_know_stops_the_estimator_with_exit_2(parameter, ros_processes):
+    proc = ros_processes.python_module("kinetosis_ros.nodes.kinetosis_estimator", "--ros-args",
+                                       "-p", f"{parameter}:=fastest", name="kinetosis_estimator")
+    assert proc.wait(60.0) == 2, proc.log()
+    log = proc.log()
+    assert f"{parameter} 'fastest' is not a QoS" in log and "Traceback" not in log, log
+
+
 def _threads_cpus(pid):
     """{thread id: Cpus_allowed_list} of every thread of process ``pid`` (Linux /proc)."""
     from pathlib import Path

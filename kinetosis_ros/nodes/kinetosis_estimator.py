@@ -49,6 +49,13 @@ class KinetosisEstimator(Node):
                             "publisher) or 'reliable' (lock-step: no sample may be lost)")
         depth = declare(self, "qos_depth", 1000, "queue depth of inputs and outputs",
                         low=1, high=100000)
+        output_qos = declare(self, "output_qos", "reliable",
+                             "QoS of the model outputs: 'reliable' (matches every subscriber) "
+                             "or 'sensor_data' (best effort: less CPU per sample, but a "
+                             "subscriber asking for reliable gets nothing); /diagnostics "
+                             "stays reliable")
+        # Checked here: a bad name stops the node before its models are built.
+        output_profile = qos_named(output_qos, depth, "output_qos")
         models = [m for m in declare(self, "models", list(MODEL_NAMES),
                                      "models to run: nonlinear, linear (the paper's, "
                                      "per sample), in1 (IN1's MSI, in chunks of "
@@ -97,8 +104,8 @@ class KinetosisEstimator(Node):
         self.core = StreamingEstimator(models, rate, max_gap, cabin=cabin, in1=run_in1)
         self.core.warm_up()
         self.live = LiveEstimator(self.core, self, diag_period, self.seat_period_s, batch_size)
-        self._create_outputs(models, cabin, run_in1, reliable_qos(depth))
-        qos_in = qos_named(input_qos, depth)
+        self._create_outputs(models, cabin, run_in1, output_profile, reliable_qos(depth))
+        qos_in = qos_named(input_qos, depth, "input_qos")
         from geometry_msgs.msg import AccelStamped
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu
@@ -117,7 +124,7 @@ class KinetosisEstimator(Node):
         self._n_published = 0
         self.create_timer(diag_period, self.on_diagnostics_timer)
 
-    def _create_outputs(self, models, cabin, run_in1, qos):
+    def _create_outputs(self, models, cabin, run_in1, qos, diagnostics_qos):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Vector3Stamped
 
@@ -127,7 +134,8 @@ class KinetosisEstimator(Node):
         pub = (lambda topic: self.create_publisher(Vector3Stamped, topic, qos))
         self.pub_conflict = {m: pub(TOPIC_CONFLICT[m]) for m in models}
         self.pub_fmss = {m: pub(TOPIC_FMSS[m]) for m in models}
-        self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS,
+                                              diagnostics_qos)
         self.pub_seat = {(seat, m): pub(seat_topic(seat, m))
                          for seat in (cabin.names if cabin else ()) for m in models}
         self.pub_in1 = {"msi": pub(score_topic(IN1_MODEL)),

@@ -25,13 +25,14 @@ def sensor_qos(depth=100):
     )
 
 
-def qos_named(name, depth=100):
-    """``reliable`` or ``sensor_data`` -> QoSProfile (InputError otherwise)."""
+def qos_named(name, depth=100, parameter="QoS"):
+    """``reliable`` or ``sensor_data`` -> QoSProfile (InputError naming ``parameter``
+    otherwise)."""
     if name == "reliable":
         return reliable_qos(depth)
     if name in ("sensor_data", "best_effort"):
         return sensor_qos(depth)
-    raise InputError(f"unknown QoS {name!r}: use 'reliable' or 'sensor_data'")
+    raise InputError(f"{parameter} {name!r} is not a QoS: use 'reliable' or 'sensor_data'")
 
 
 def _nobody(_message):
