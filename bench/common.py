@@ -130,6 +130,27 @@ def steal_percent(before, after):
     return round(100.0 * (after[0] - before[0]) / (after[1] - before[1]), 1)
 
 
+PROBE_ADDITIONS = 200_000
+"""Length of :func:`speed_probe_ms`'s loop: 5.5 ms a pass on this VM (2026-12-17, 23:30)."""
+
+
+def speed_probe_ms(repeats=5):
+    """The fastest of ``repeats`` passes of a fixed pure-Python loop, ms: how fast the machine
+    is right now.  On a shared VM that speed changes from one minute to the next with no CPU
+    steal to show for it (a loop of 3 M additions: 0.20-0.34 s in five runs two seconds apart,
+    2026-12-17), and the cases with an absolute target (the live tail's 0.5 ms) or a fixed
+    cost inside a ratio (Dask's start-up) follow it; the bench reads it before and after every
+    case, so that a miss in a slow phase can be told from a slower program."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        total = 0
+        for i in range(PROBE_ADDITIONS):
+            total += i
+        best = min(best, time.perf_counter() - t0)
+    return round(best * 1e3, 2)
+
+
 def machine_info():
     """Cores, CPU model, Python/numpy/numba/scipy versions, date (UTC)."""
     import numba

@@ -24,7 +24,8 @@ import traceback
 if __package__ in (None, ""):  # run as a script: make ``bench`` importable as a package
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from bench.common import cpu_ticks, failed_case, log, machine_info, steal_percent  # noqa: E402
+from bench.common import (cpu_ticks, failed_case, log, machine_info, speed_probe_ms,  # noqa: E402
+                          steal_percent)
 
 
 CASES = {
@@ -101,6 +102,7 @@ def _run_case(name, quick, index):
     import inspect
 
     function = case_function(name)
+    probe_before = speed_probe_ms()
     ticks = cpu_ticks()
     t0 = time.perf_counter()
     try:   # a case that keeps a baseline for the first run only takes run_index
@@ -111,6 +113,7 @@ def _run_case(name, quick, index):
         record = failed_case(name, CASES[name][0], f"{type(exc).__name__}: {exc}")
     record["case_wall_s"] = round(time.perf_counter() - t0, 3)
     record["cpu_steal_pct"] = steal_percent(ticks, cpu_ticks())
+    record["speed_probe_ms"] = [probe_before, speed_probe_ms()]   # before, after
     return record
 
 
@@ -151,11 +154,9 @@ def format_table(doc):
         lines.append(f"{c['name']:30s} {_fmt_s(c.get('ours_s')):>10s} "
                      f"{_fmt_s(c.get('baseline_s')):>10s} {ratio:>9s}  "
                      f"{'yes' if c['met'] else 'NO':4s} {c['target']}")
-        for key in (*_SHOWN_EXTRAS.get(c["name"], ()), "cpu_steal_pct"):
+        for key in (*_SHOWN_EXTRAS.get(c["name"], ()), *_ALWAYS_SHOWN):
             if c.get(key) is not None:
-                value = c[key]
-                text = f"{value:.4g}" if isinstance(value, float) else str(value)
-                lines.append(f"{'':32s}{key} = {text}")
+                lines.append(f"{'':32s}{key} = {_text(c[key])}")
         for i, run in enumerate(c.get("repeated_runs", [])):
             lines.append(f"{'':32s}run {i + 1}: {'met' if run['met'] else 'NOT MET'}"
                          + "".join(f", {key} {_short(run.get(key))}"
@@ -182,11 +183,9 @@ def format_markdown(doc):
     for c in doc["cases"]:
         ratio = "-" if c.get("ratio") is None else f"{c['ratio']:.2f}x"
         extras = []
-        for key in (*_SHOWN_EXTRAS.get(c["name"], ()), "cpu_steal_pct"):
-            value = c.get(key)
-            if value is not None:
-                extras.append(f"{key} {value:.4g}" if isinstance(value, float)
-                              else f"{key} {value}")
+        for key in (*_SHOWN_EXTRAS.get(c["name"], ()), *_ALWAYS_SHOWN):
+            if c.get(key) is not None:
+                extras.append(f"{key} {_text(c[key])}")
         lines.append(f"| {c['name']} | {_fmt_s(c.get('ours_s'))} | {_fmt_s(c.get('baseline_s'))} "
                      f"| {ratio} | {c['target']} | {'yes' if c['met'] else 'no: ' + c['reason']} "
                      f"| {'; '.join(extras)} |")
@@ -194,12 +193,26 @@ def format_markdown(doc):
 
 
 def _short(value):
-    return f"{value:.3g}" if isinstance(value, float) else str(value)
+    return f"{value:.3g}" if isinstance(value, float) else _text(value)
+
+
+def _text(value):
+    """A shown value: floats to 4 significant digits, a before/after pair as ``a -> b``."""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list) and len(value) == 2 and all(isinstance(v, float) for v in value):
+        return f"{value[0]:.4g} -> {value[1]:.4g}"
+    return str(value)
+
+
+_ALWAYS_SHOWN = ("cpu_steal_pct", "speed_probe_ms")
+"""Shown for every case: what the machine was doing while it ran (bench.common)."""
 
 
 _RUN_EXTRAS = {
     "estimator_dds": ("processing_median_ms", "processing_p99_ms", "processing_p999_ms",
-                      "processing_max_ms", "latency_p99_ms", "dropped", "cpu_steal_pct"),
+                      "processing_max_ms", "latency_p99_ms", "dropped", "cpu_steal_pct",
+                      "speed_probe_ms"),
 }
 """Case -> values shown per run when a case is repeated (``--repeat``)."""
 _RUN_EXTRAS["estimator_dds_isolated"] = _RUN_EXTRAS["estimator_dds"]

@@ -29,3 +29,19 @@ def test_run_measured_warms_its_inputs_before_the_clock_starts(tmp_path):
     details = {}
     run_measured([sys.executable, "-c", "pass"], details=details)
     assert "warm_s" not in details   # nothing asked, nothing read
+
+
+def test_speed_probe_is_the_fastest_pass_in_ms(monkeypatch):
+    import bench.common as common
+
+    passes = iter([0.0, 0.030, 1.0, 1.012, 2.0, 2.020])   # perf_counter at start and end
+    monkeypatch.setattr(common.time, "perf_counter", lambda: next(passes))
+    monkeypatch.setattr(common, "PROBE_ADDITIONS", 10)
+    assert common.speed_probe_ms(repeats=3) == 12.0
+
+
+def test_a_before_after_pair_reads_as_an_arrow():
+    from bench.run import _text
+
+    assert _text([5.482, 7.0]) == "5.482 -> 7"
+    assert _text(0.123456) == "0.1235" and _text("1 of 5") == "1 of 5"
