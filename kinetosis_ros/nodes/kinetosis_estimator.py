@@ -10,8 +10,7 @@ in order to :class:`~kinetosis_ros.models.live_estimator.LiveEstimator` (checks 
 docs/faults.md), which runs them as one batch through the compiled kernel and hands the outputs
 back here in sample order: the same messages, stamps and order as one message per callback
 (``max_batch`` 1; tested equal).  ``fmss_warn``, ``fmss_error``, ``publish_every`` and
-``batch_size`` take effect when set on the running node; every other parameter is read-only.
-``cpu_affinity`` keeps a core for the node (nodes/parameters.py ``declare_spinning``).
+``batch_size`` take effect when set on the running node; the others (docs/ros.md) are read-only.
 """
 from __future__ import annotations
 
@@ -31,8 +30,8 @@ with startup_guard(__name__):   # Ctrl-C during the imports: exit 0 at once
                                                      in1_messages, seat_messages, split_models)
     from kinetosis_ros.models.streaming import StreamingEstimator
     from kinetosis_ros.nodes.lifecycle import run_node
-    from kinetosis_ros.nodes.parameters import declare, declare_spinning, setter
-    from kinetosis_ros.nodes.qos import heard, qos_named, reliable_qos
+    from kinetosis_ros.nodes.parameters import declare, declare_qos, declare_spinning, setter
+    from kinetosis_ros.nodes.qos import heard, reliable_qos
 
 
 class KinetosisEstimator(Node):
@@ -44,18 +43,15 @@ class KinetosisEstimator(Node):
                                   "(nav_msgs/Odometry + geometry_msgs/AccelStamped)")
         if self.input_kind not in ("imu", "odometry"):
             raise InputError(f"input {self.input_kind!r}: use 'imu' or 'odometry'")
-        input_qos = declare(self, "input_qos", "sensor_data",
-                            "QoS of the inputs: 'sensor_data' (best effort, matches any "
-                            "publisher) or 'reliable' (lock-step: no sample may be lost)")
         depth = declare(self, "qos_depth", 1000, "queue depth of inputs and outputs",
                         low=1, high=100000)
-        output_qos = declare(self, "output_qos", "reliable",
-                             "QoS of the model outputs: 'reliable' (matches every subscriber) "
-                             "or 'sensor_data' (best effort: less CPU per sample, but a "
-                             "subscriber asking for reliable gets nothing); /diagnostics "
-                             "stays reliable")
-        # Checked here: a bad name stops the node before its models are built.
-        output_profile = qos_named(output_qos, depth, "output_qos")
+        qos_in = declare_qos(self, "input_qos", "sensor_data", depth, "QoS of the inputs: "
+                             "'sensor_data' (best effort, matches any publisher) or "
+                             "'reliable' (lock-step: no sample may be lost)")
+        qos_out = declare_qos(self, "output_qos", "reliable", depth, "QoS of the model "
+                              "outputs: 'reliable' (matches every subscriber) or 'sensor_data' "
+                              "(best effort: less CPU per sample; a reliable subscriber gets "
+                              "nothing); /diagnostics stays reliable")
         models = [m for m in declare(self, "models", list(MODEL_NAMES),
                                      "models to run: nonlinear, linear (the paper's, "
                                      "per sample), in1 (IN1's MSI, in chunks of "
@@ -104,8 +100,7 @@ class KinetosisEstimator(Node):
         self.core = StreamingEstimator(models, rate, max_gap, cabin=cabin, in1=run_in1)
         self.core.warm_up()
         self.live = LiveEstimator(self.core, self, diag_period, self.seat_period_s, batch_size)
-        self._create_outputs(models, cabin, run_in1, output_profile, reliable_qos(depth))
-        qos_in = qos_named(input_qos, depth, "input_qos")
+        self._create_outputs(models, cabin, run_in1, qos_out, reliable_qos(depth))
         from geometry_msgs.msg import AccelStamped
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu

@@ -46,6 +46,14 @@ def declare(node, name, default, description, *, low=None, high=None, step=None,
     return value
 
 
+def declare_qos(node, name, default, depth, description):
+    """A read-only QoS parameter (``reliable`` or ``sensor_data``): its QoSProfile of ``depth``;
+    InputError naming it for any other value, so that a bad one stops the node at start."""
+    from kinetosis_ros.nodes.qos import qos_named
+
+    return qos_named(declare(node, name, default, description), depth, name)
+
+
 def declare_spinning(node):
     """The ``executor``, ``busy_poll``, ``thread_priority`` and ``cpu_affinity`` parameters of
     a node that runs at a high rate (the estimator, the view): sets ``node.executor_kind``,
