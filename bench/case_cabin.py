@@ -118,5 +118,6 @@ def case_cabin(quick=False):
         seats_fmss_final_nonlinear={s["name"]: s["fmss_final"]["nonlinear"] for s in doc["seats"]},
         models_alone_one_seat_s=t1, models_alone_12_seats_s=t12,
         models_alone_ratio=model_ratio,
-        includes="subprocess wall times: interpreter start, imports and numba cache load included, "
-                 "the bag in the page cache (read just before each run, not timed); models_alone_*: 10 min of 100 Hz data, both models, in this process")
+        includes="subprocess wall times: interpreter start, imports and numba cache load "
+                 "included, the bag in the page cache (read just before each run, not timed); "
+                 "models_alone_*: 10 min of 100 Hz data, both models, in this process")

@@ -342,7 +342,8 @@ def run_measured(argv, env=None, timeout_s=600.0, cwd=None, details=None, warm=(
     """Run a subprocess; returns ``(returncode, wall_s, peak_rss_mb, stdout, stderr)``.
 
     ``warm``: files or directories read just before (:func:`warm_page_cache`, not timed; its
-    seconds go to ``details['warm_s']``: well above ~0.15 s per GB, they were not cached).
+    seconds go to ``details['warm_s']``: about 0.2 s per GB when they were cached, 0.57-0.74 s
+    for the 3.2 GB fleet here, 5.4 s when they were not).
 
     Peak RSS is the command's own ``ru_maxrss`` (see :data:`_RSS_WRAPPER`); wall time includes
     the wrapper's start (~20 ms).  ``details`` (a dict) receives the sampled peaks

@@ -193,15 +193,16 @@ def format_markdown(doc):
 
 
 def _short(value):
-    return f"{value:.3g}" if isinstance(value, float) else _text(value)
+    return _text(value, digits=3)
 
 
-def _text(value):
-    """A shown value: floats to 4 significant digits, a before/after pair as ``a -> b``."""
+def _text(value, digits=4):
+    """A shown value: floats to ``digits`` significant digits, a before/after pair as
+    ``a -> b``."""
     if isinstance(value, float):
-        return f"{value:.4g}"
+        return f"{value:.{digits}g}"
     if isinstance(value, list) and len(value) == 2 and all(isinstance(v, float) for v in value):
-        return f"{value[0]:.4g} -> {value[1]:.4g}"
+        return f"{value[0]:.{digits}g} -> {value[1]:.{digits}g}"
     return str(value)
 
 
@@ -211,8 +212,7 @@ _ALWAYS_SHOWN = ("cpu_steal_pct", "speed_probe_ms")
 
 _RUN_EXTRAS = {
     "estimator_dds": ("processing_median_ms", "processing_p99_ms", "processing_p999_ms",
-                      "processing_max_ms", "latency_p99_ms", "dropped", "cpu_steal_pct",
-                      "speed_probe_ms"),
+                      "processing_max_ms", "latency_p99_ms", "dropped", *_ALWAYS_SHOWN),
 }
 """Case -> values shown per run when a case is repeated (``--repeat``)."""
 _RUN_EXTRAS["estimator_dds_isolated"] = _RUN_EXTRAS["estimator_dds"]

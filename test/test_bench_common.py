@@ -41,7 +41,7 @@ def test_speed_probe_is_the_fastest_pass_in_ms(monkeypatch):
 
 
 def test_a_before_after_pair_reads_as_an_arrow():
-    from bench.run import _text
+    from bench.run import _short, _text
 
-    assert _text([5.482, 7.0]) == "5.482 -> 7"
+    assert _text([5.482, 7.0]) == "5.482 -> 7" and _short([5.482, 7.0]) == "5.48 -> 7"
     assert _text(0.123456) == "0.1235" and _text("1 of 5") == "1 of 5"
